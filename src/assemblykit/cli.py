@@ -1,0 +1,130 @@
+"""Command line: a thin layer over library functions (``assemblykit --help``).
+
+Each command imports its library lazily, so ``assemblykit --help`` is fast and a command
+only pays for what it uses. Sub-command groups that belong to a package (``simulate``,
+``ingest``) are defined next to that package in its ``_cli.py`` and added here.
+"""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="assemblykit",
+    help="Learning-based robotic assembly: datasets, encodings, models, digital twin, loops.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _add_subapps() -> None:
+    import importlib
+
+    for module, name in (("assemblykit.sim._cli", "simulate"), ("assemblykit.ingest._cli", "ingest")):
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if not module.startswith(str(exc.name)):
+                raise
+            continue
+        app.add_typer(mod.app, name=name)
+
+
+_add_subapps()
+
+
+def main() -> None:  # pragma: no cover - console entry
+    app()
+
+
+def _fail(exc: Exception) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def datasets(json_out: bool = typer.Option(False, "--json", help="Print JSON instead of a table.")) -> None:
+    """List the datasets available offline (shipped archives) with their sizes."""
+    from assemblykit.data._loaders import list_datasets
+
+    items = list_datasets()
+    if json_out:
+        import json
+
+        typer.echo(json.dumps(items, indent=2))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="datasets available offline")
+    cols = ["name", "source", "task", "n_train", "n_test", "n_channels", "min_length", "max_length",
+            "n_classes"]
+    for c in cols:
+        table.add_column(c)
+    for it in items:
+        table.add_row(*[str(it.get(c, "")) for c in cols])
+    Console().print(table)
+
+
+@app.command()
+def encode(
+    dataset: str = typer.Option(..., "--dataset", help="Archive name or dataset path."),
+    encoding: list[str] = typer.Option(["rp"], "--encoding", help="rp, gasf, gadf, mtf (repeatable)."),
+    out: str = typer.Option(..., "--out", help="PNG file to write."),
+    n_per_class: int = typer.Option(1, "--per-class", help="Examples per class."),
+) -> None:
+    """Draw an encoding gallery: example series and their encodings, one row per class."""
+    from assemblykit.data._loaders import load
+    from assemblykit.encode.gallery import draw_gallery
+    from assemblykit.errors import AssemblyKitError
+
+    try:
+        ds = load(dataset)
+        if ds.y is None:
+            raise ValueError(f"dataset {dataset!r} has no class labels to draw rows by")
+        path = draw_gallery(ds.X, ds.y, ds.class_names, list(encoding), out, n_per_class=n_per_class,
+                            title=dataset)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    typer.echo(f"wrote {path}")
+
+
+@app.command()
+def bench(
+    dataset: str = typer.Option(..., "--dataset", help="Archive name (see `datasets`) or .h5/.csv path."),
+    model: list[str] = typer.Option(..., "--model", help="name or name:key=value,... (repeatable)."),
+    split: str = typer.Option("archive", "--split", help="archive | stratified | group."),
+    seeds: int = typer.Option(3, "--seeds", help="Repetitions (seeds 0..N-1)."),
+    test_size: float = typer.Option(0.25, "--test-size", help="Test fraction for drawn splits."),
+    quick: bool = typer.Option(False, "--quick", help="Shrink epochs for CPU demos."),
+    device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
+    znormalise: bool = typer.Option(False, "--znormalise", help="Z-normalise each series."),
+    out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
+    json_out: bool = typer.Option(False, "--json", help="Print the result document as JSON."),
+    config: str = typer.Option(None, "--config", help="TOML BenchConfig; flags given override it."),
+) -> None:
+    """Fit and score models on one dataset over repeated seeds; write a run directory."""
+    from assemblykit.errors import AssemblyKitError
+    from assemblykit.tasks.bench import BenchConfig, bench_json, run_bench
+
+    try:
+        if config:
+            base = BenchConfig.from_toml(config).to_dict()
+            base.update(dataset=dataset, models=list(model))
+            cfg = BenchConfig.from_dict(base)
+        else:
+            cfg = BenchConfig(dataset=dataset, models=list(model), split=split, seeds=seeds,
+                              test_size=test_size, quick=quick, device=device, znormalise=znormalise,
+                              out=out)
+        doc = run_bench(cfg, progress=not json_out)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    if json_out:
+        typer.echo(bench_json(doc))
+    else:
+        from assemblykit.evaluate._report import fmt
+
+        for m in doc["models"]:
+            typer.echo(f"{m['spec']:40s} test acc {fmt(m['test_accuracy'])} CI {fmt(m['test_accuracy_ci95'])}")
+        typer.echo(f"run directory: {doc['run_dir']}")

@@ -1,0 +1,1 @@
+"""Tasks: experiments wiring data, models, evaluation and control together."""
