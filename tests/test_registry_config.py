@@ -11,7 +11,9 @@ from assemblykit.registry import Registry, parse_spec
 def test_parse_spec_types_values():
     assert parse_spec("knn-dtw:window=0.1,k=1") == ("knn-dtw", {"window": 0.1, "k": 1})
     assert parse_spec("rp-cnn:head=l2svm,quick=true,x=none") == (
-        "rp-cnn", {"head": "l2svm", "quick": True, "x": None})
+        "rp-cnn",
+        {"head": "l2svm", "quick": True, "x": None},
+    )
     assert parse_spec("lstm") == ("lstm", {})
     with pytest.raises(ValueError, match="key=value"):
         parse_spec("lstm:epochs")

@@ -32,7 +32,9 @@ def write_text(path: str | Path, text: str) -> Path:
 
 
 def write_json(path: str | Path, obj: Any) -> Path:
-    return write_text(path, json.dumps(obj, indent=2, default=_json_default, allow_nan=False) + "\n")
+    return write_text(
+        path, json.dumps(obj, indent=2, default=_json_default, allow_nan=False) + "\n"
+    )
 
 
 def write_csv(path: str | Path, rows: Sequence[dict[str, Any]]) -> Path:

@@ -21,7 +21,10 @@ app = typer.Typer(
 def _add_subapps() -> None:
     import importlib
 
-    for module, name in (("assemblykit.sim._cli", "simulate"), ("assemblykit.ingest._cli", "ingest")):
+    for module, name in (
+        ("assemblykit.sim._cli", "simulate"),
+        ("assemblykit.ingest._cli", "ingest"),
+    ):
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
@@ -44,7 +47,9 @@ def _fail(exc: Exception) -> None:
 
 
 @app.command()
-def datasets(json_out: bool = typer.Option(False, "--json", help="Print JSON instead of a table.")) -> None:
+def datasets(
+    json_out: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
+) -> None:
     """List the datasets available offline (shipped archives) with their sizes."""
     from assemblykit.data._loaders import list_datasets
 
@@ -58,8 +63,17 @@ def datasets(json_out: bool = typer.Option(False, "--json", help="Print JSON ins
     from rich.table import Table
 
     table = Table(title="datasets available offline")
-    cols = ["name", "source", "task", "n_train", "n_test", "n_channels", "min_length", "max_length",
-            "n_classes"]
+    cols = [
+        "name",
+        "source",
+        "task",
+        "n_train",
+        "n_test",
+        "n_channels",
+        "min_length",
+        "max_length",
+        "n_classes",
+    ]
     for c in cols:
         table.add_column(c)
     for it in items:
@@ -70,7 +84,9 @@ def datasets(json_out: bool = typer.Option(False, "--json", help="Print JSON ins
 @app.command()
 def encode(
     dataset: str = typer.Option(..., "--dataset", help="Archive name or dataset path."),
-    encoding: list[str] = typer.Option(["rp"], "--encoding", help="rp, gasf, gadf, mtf (repeatable)."),
+    encoding: list[str] = typer.Option(
+        ["rp"], "--encoding", help="rp, gasf, gadf, mtf (repeatable)."
+    ),
     out: str = typer.Option(..., "--out", help="PNG file to write."),
     n_per_class: int = typer.Option(1, "--per-class", help="Examples per class."),
 ) -> None:
@@ -83,8 +99,9 @@ def encode(
         ds = load(dataset)
         if ds.y is None:
             raise ValueError(f"dataset {dataset!r} has no class labels to draw rows by")
-        path = draw_gallery(ds.X, ds.y, ds.class_names, list(encoding), out, n_per_class=n_per_class,
-                            title=dataset)
+        path = draw_gallery(
+            ds.X, ds.y, ds.class_names, list(encoding), out, n_per_class=n_per_class, title=dataset
+        )
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
     typer.echo(f"wrote {path}")
@@ -92,8 +109,12 @@ def encode(
 
 @app.command()
 def bench(
-    dataset: str = typer.Option(..., "--dataset", help="Archive name (see `datasets`) or .h5/.csv path."),
-    model: list[str] = typer.Option(..., "--model", help="name or name:key=value,... (repeatable)."),
+    dataset: str = typer.Option(
+        ..., "--dataset", help="Archive name (see `datasets`) or .h5/.csv path."
+    ),
+    model: list[str] = typer.Option(
+        ..., "--model", help="name or name:key=value,... (repeatable)."
+    ),
     split: str = typer.Option("archive", "--split", help="archive | stratified | group."),
     seeds: int = typer.Option(3, "--seeds", help="Repetitions (seeds 0..N-1)."),
     test_size: float = typer.Option(0.25, "--test-size", help="Test fraction for drawn splits."),
@@ -114,9 +135,17 @@ def bench(
             base.update(dataset=dataset, models=list(model))
             cfg = BenchConfig.from_dict(base)
         else:
-            cfg = BenchConfig(dataset=dataset, models=list(model), split=split, seeds=seeds,
-                              test_size=test_size, quick=quick, device=device, znormalise=znormalise,
-                              out=out)
+            cfg = BenchConfig(
+                dataset=dataset,
+                models=list(model),
+                split=split,
+                seeds=seeds,
+                test_size=test_size,
+                quick=quick,
+                device=device,
+                znormalise=znormalise,
+                out=out,
+            )
         doc = run_bench(cfg, progress=not json_out)
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
@@ -126,5 +155,7 @@ def bench(
         from assemblykit.evaluate._report import fmt
 
         for m in doc["models"]:
-            typer.echo(f"{m['spec']:40s} test acc {fmt(m['test_accuracy'])} CI {fmt(m['test_accuracy_ci95'])}")
+            typer.echo(
+                f"{m['spec']:40s} test acc {fmt(m['test_accuracy'])} CI {fmt(m['test_accuracy_ci95'])}"
+            )
         typer.echo(f"run directory: {doc['run_dir']}")

@@ -42,11 +42,13 @@ class Config:
         return out
 
     @classmethod
-    def from_dict(cls: type[C], data: dict[str, Any]) -> C:
+    def from_dict(cls, data: dict[str, Any]) -> typing.Self:
         data = dict(data)
         kind = data.pop("type", cls.config_type)
         if kind != cls.config_type:
-            raise ConfigError(f"config of type {kind!r} given where {cls.config_type!r} is expected")
+            raise ConfigError(
+                f"config of type {kind!r} given where {cls.config_type!r} is expected"
+            )
         hints = typing.get_type_hints(cls)
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
@@ -61,7 +63,7 @@ class Config:
         return write_text(path, tomli_w.dumps(self.to_dict()))
 
     @classmethod
-    def from_toml(cls: type[C], path: str | Path) -> C:
+    def from_toml(cls, path: str | Path) -> typing.Self:
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))

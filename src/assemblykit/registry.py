@@ -58,7 +58,9 @@ class Registry:
             self._modules.append(module)
             self._loaded = False
 
-    def register(self, name: str, **tags: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    def register(
+        self, name: str, **tags: Any
+    ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
         """Decorator filing ``factory`` under ``name`` with free-form ``tags``."""
 
         def decorator(factory: Callable[..., Any]) -> Callable[..., Any]:
@@ -95,7 +97,9 @@ class Registry:
         """Sorted names whose tags equal every ``filters`` item."""
         self._load()
         return sorted(
-            n for n, e in self._entries.items() if all(e.tags.get(k) == v for k, v in filters.items())
+            n
+            for n, e in self._entries.items()
+            if all(e.tags.get(k) == v for k, v in filters.items())
         )
 
     def __contains__(self, name: str) -> bool:
@@ -126,7 +130,9 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     name, _, rest = spec.partition(":")
     name = name.strip()
     if not name:
-        raise UnknownNameError(f"empty name in spec {spec!r}; expected 'name' or 'name:key=value,...'")
+        raise UnknownNameError(
+            f"empty name in spec {spec!r}; expected 'name' or 'name:key=value,...'"
+        )
     params: dict[str, Any] = {}
     if rest.strip():
         for item in rest.split(","):

@@ -20,7 +20,7 @@ def test_class_accuracy_mean_and_std_reproduce_seed000_table14():
     # Table 8 per-class accuracies -> Table 14 "Average Class Acc." and "Std." columns.
     for recalls, mean, std in (
         ((0.91, 0.70, 0.56, 0.80), 74.25, 14.88),  # RP (SoftMax)
-        ((0.83, 0.75, 0.74, 0.71), 75.75, 5.12),   # RP (L2-SVM Adam); table prints 76
+        ((0.83, 0.75, 0.74, 0.71), 75.75, 5.12),  # RP (L2-SVM Adam); table prints 76
     ):
         m = classification_metrics(*_labels_with_recalls(recalls), n_classes=4)
         assert m["mean_class_accuracy"] * 100 == pytest.approx(mean, abs=0.005)
@@ -59,5 +59,7 @@ def test_paired_test_switches_on_sample_size():
     r = paired_test(a, b)
     assert r["test"] == "wilcoxon" and r["p_value"] < 0.01
     r = paired_test(a[:3], b[:3])
-    assert r["test"] == "paired-t" and r["p_value"] == pytest.approx(stats.ttest_rel(a[:3], b[:3]).pvalue)
+    assert r["test"] == "paired-t" and r["p_value"] == pytest.approx(
+        stats.ttest_rel(a[:3], b[:3]).pvalue
+    )
     assert paired_test([0.9, 0.9], [0.9, 0.9])["p_value"] == 1.0

@@ -132,7 +132,9 @@ class Dataset:
             g = np.asarray(self.groups)
             if g.shape != (n,):
                 raise DataError(f"groups must have shape ({n},), got {g.shape}")
-            self.groups = g.astype(np.int64) if np.issubdtype(g.dtype, np.integer) else g.astype(str)
+            self.groups = (
+                g.astype(np.int64) if np.issubdtype(g.dtype, np.integer) else g.astype(str)
+            )
         if self.split is not None:
             s = np.asarray(self.split).astype(str)
             if s.shape != (n,) or not np.isin(s, _SPLIT_VALUES).all():

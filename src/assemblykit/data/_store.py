@@ -66,7 +66,7 @@ def _header(ds: Dataset) -> dict[str, Any]:
 
 
 def _create_field(f, name: str, value: np.ndarray, extendable: bool) -> None:
-    h5py = _h5py()
+    _h5py()
     if value.dtype.kind in "US":
         data = value.astype(object)
         dtype = _STR
@@ -148,9 +148,13 @@ def load_dataset(path: str | Path) -> Dataset:
             try:
                 value = f[name][()]
             except (OSError, RuntimeError) as exc:
-                raise FormatError(f"{path}: field {name!r} cannot be read ({exc}); truncated?") from None
+                raise FormatError(
+                    f"{path}: field {name!r} cannot be read ({exc}); truncated?"
+                ) from None
             if value.dtype == object:
-                value = np.array([v.decode() if isinstance(v, bytes) else v for v in value], dtype=str)
+                value = np.array(
+                    [v.decode() if isinstance(v, bytes) else v for v in value], dtype=str
+                )
             kwargs[name] = value
         if "X" not in kwargs:
             raise FormatError(f"{path}: no X field")

@@ -23,7 +23,9 @@ def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> 
     return cm
 
 
-def classification_metrics(y_true: np.ndarray, y_pred: np.ndarray, n_classes: int) -> dict[str, Any]:
+def classification_metrics(
+    y_true: np.ndarray, y_pred: np.ndarray, n_classes: int
+) -> dict[str, Any]:
     """Accuracy, per-class accuracy, precision, recall, F1 and the confusion matrix.
 
     ``mean_class_accuracy`` is the mean of the per-class accuracies (recall of each class)
@@ -39,8 +41,11 @@ def classification_metrics(y_true: np.ndarray, y_pred: np.ndarray, n_classes: in
     with np.errstate(invalid="ignore", divide="ignore"):
         recall = np.where(support > 0, tp / support, np.nan)
         precision = np.where(predicted > 0, tp / predicted, 0.0)
-        f1 = np.where(precision + np.nan_to_num(recall) > 0,
-                      2 * precision * recall / (precision + recall), 0.0)
+        f1 = np.where(
+            precision + np.nan_to_num(recall) > 0,
+            2 * precision * recall / (precision + recall),
+            0.0,
+        )
     present = support > 0
     per_class = recall[present]
     return {

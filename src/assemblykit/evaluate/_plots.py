@@ -27,15 +27,18 @@ def _save(fig, path: str | Path) -> Path:
     return Path(path)
 
 
-def plot_accuracy_ci(rows: Sequence[dict[str, Any]], path: str | Path, metric: str = "test_accuracy",
-                     title: str = "") -> Path:
+def plot_accuracy_ci(
+    rows: Sequence[dict[str, Any]], path: str | Path, metric: str = "test_accuracy", title: str = ""
+) -> Path:
     """Horizontal bars: mean ``metric`` per model with its 95% CI; per-seed values as dots."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 0.45 * len(rows) + 1.4))
     y = np.arange(len(rows))
     means = np.array([r[metric] if r[metric] is not None else np.nan for r in rows], dtype=float)
     lo = [r.get(f"{metric}_ci95") for r in rows]
-    err = np.array([[m - c[0], c[1] - m] if c else [0, 0] for m, c in zip(means, lo)]).T
+    err = np.array(
+        [[m - c[0], c[1] - m] if c else [0, 0] for m, c in zip(means, lo, strict=True)]
+    ).T
     ax.barh(y, means, xerr=err, color="#4c72b0", alpha=0.8, capsize=4)
     for i, r in enumerate(rows):
         vals = r.get(f"{metric}_per_seed") or []
@@ -49,7 +52,9 @@ def plot_accuracy_ci(rows: Sequence[dict[str, Any]], path: str | Path, metric: s
     return _save(fig, path)
 
 
-def plot_confusion(cm: np.ndarray, class_names: Sequence[str], path: str | Path, title: str = "") -> Path:
+def plot_confusion(
+    cm: np.ndarray, class_names: Sequence[str], path: str | Path, title: str = ""
+) -> Path:
     """Row-normalised confusion matrix with counts."""
     plt = _plt()
     cm = np.asarray(cm, dtype=float)
@@ -59,8 +64,15 @@ def plot_confusion(cm: np.ndarray, class_names: Sequence[str], path: str | Path,
     ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
     for i in range(n):
         for j in range(n):
-            ax.text(j, i, f"{int(cm[i, j])}", ha="center", va="center",
-                    color="white" if norm[i, j] > 0.5 else "black", fontsize=8)
+            ax.text(
+                j,
+                i,
+                f"{int(cm[i, j])}",
+                ha="center",
+                va="center",
+                color="white" if norm[i, j] > 0.5 else "black",
+                fontsize=8,
+            )
     ax.set_xticks(range(n), class_names, rotation=45, ha="right", fontsize=8)
     ax.set_yticks(range(n), class_names, fontsize=8)
     ax.set_xlabel("predicted")
@@ -69,7 +81,9 @@ def plot_confusion(cm: np.ndarray, class_names: Sequence[str], path: str | Path,
     return _save(fig, path)
 
 
-def plot_learning_curves(histories: dict[str, list[dict[str, Any]]], path: str | Path) -> Path | None:
+def plot_learning_curves(
+    histories: dict[str, list[dict[str, Any]]], path: str | Path
+) -> Path | None:
     """Train/validation loss (and accuracy where recorded) per epoch, one panel per model."""
     histories = {k: h for k, h in histories.items() if h}
     if not histories:
@@ -79,7 +93,7 @@ def plot_learning_curves(histories: dict[str, list[dict[str, Any]]], path: str |
     cols = min(3, n)
     rows = int(np.ceil(n / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
-    for ax, (name, hist) in zip(axes.flat, histories.items()):
+    for ax, (name, hist) in zip(axes.flat, histories.items(), strict=False):
         epochs = [h.get("epoch", i + 1) for i, h in enumerate(hist)]
         for key, style in (("train_loss", "-"), ("valid_loss", "--")):
             vals = [h.get(key) for h in hist]
@@ -90,8 +104,13 @@ def plot_learning_curves(histories: dict[str, list[dict[str, Any]]], path: str |
             vals = [h.get(key) for h in hist]
             if any(v is not None for v in vals):
                 ax2 = ax2 or ax.twinx()
-                ax2.plot(epochs, [np.nan if v is None else v for v in vals], style, color="tab:green",
-                         label=key)
+                ax2.plot(
+                    epochs,
+                    [np.nan if v is None else v for v in vals],
+                    style,
+                    color="tab:green",
+                    label=key,
+                )
                 ax2.set_ylim(0, 1.02)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("epoch")

@@ -61,7 +61,9 @@ class Report:
     def text(self, text: str) -> None:
         self._blocks.append(("text", text))
 
-    def table(self, headers: Sequence[str], rows: Sequence[Sequence[Any]], caption: str = "") -> None:
+    def table(
+        self, headers: Sequence[str], rows: Sequence[Sequence[Any]], caption: str = ""
+    ) -> None:
         self._blocks.append(("table", (list(headers), [list(r) for r in rows], caption)))
 
     def figure(self, path: str | Path | None, caption: str = "") -> None:
@@ -87,7 +89,8 @@ class Report:
                 md += [markdown_table(headers, rows), ""]
                 cells = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
                 trs = "".join(
-                    "<tr>" + "".join(f"<td>{html.escape(fmt(c))}</td>" for c in r) + "</tr>" for r in rows
+                    "<tr>" + "".join(f"<td>{html.escape(fmt(c))}</td>" for c in r) + "</tr>"
+                    for r in rows
                 )
                 cap = f"<caption>{html.escape(caption)}</caption>" if caption else ""
                 body.append(f"<table>{cap}<tr>{cells}</tr>{trs}</table>")
@@ -111,5 +114,7 @@ class Report:
             f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(self.title)}"
             f"</title><style>{style}</style></head><body>{''.join(body)}</body></html>\n"
         )
-        return (write_text(run_dir / "report.md", "\n".join(md)),
-                write_text(run_dir / "report.html", page))
+        return (
+            write_text(run_dir / "report.md", "\n".join(md)),
+            write_text(run_dir / "report.html", page),
+        )

@@ -43,8 +43,9 @@ def paired_test(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
     d = a - b
     out: dict[str, Any] = {"n": n, "mean_difference": float(d.mean()) if n else float("nan")}
     if n < 2 or np.allclose(d, 0):
-        out.update(test="none" if n < 2 else "identical", statistic=None,
-                   p_value=None if n < 2 else 1.0)
+        out.update(
+            test="none" if n < 2 else "identical", statistic=None, p_value=None if n < 2 else 1.0
+        )
         return out
     if n >= WILCOXON_MIN_PAIRS:
         res = stats.wilcoxon(a, b, zero_method="zsplit")

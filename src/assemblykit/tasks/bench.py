@@ -73,7 +73,9 @@ class BenchConfig(Config):
             raise ConfigError(f"test_size must be in (0, 1), got {self.test_size}")
 
 
-def make_estimator(spec: str, *, seed: int | None = None, quick: bool = False, device: str = "auto"):
+def make_estimator(
+    spec: str, *, seed: int | None = None, quick: bool = False, device: str = "auto"
+):
     """Build the estimator a spec names, with ``random_state``/``quick``/``device`` set
     where the estimator has such a parameter."""
     name, params = parse_spec(spec)
@@ -104,12 +106,27 @@ def _splits(ds, cfg: BenchConfig) -> list[tuple[np.ndarray, np.ndarray]]:
     if ds.y is None:
         raise DataError(f"dataset {cfg.dataset!r} has no class labels to classify")
     if cfg.split == "stratified":
-        return list(stratified_splits(ds.y, n_splits=cfg.seeds, test_size=cfg.test_size, random_state=0))
+        return list(
+            stratified_splits(ds.y, n_splits=cfg.seeds, test_size=cfg.test_size, random_state=0)
+        )
     if ds.groups is None:
-        raise DataError(f"dataset {cfg.dataset!r} has no groups; --split group needs Dataset.groups")
+        raise DataError(
+            f"dataset {cfg.dataset!r} has no groups; --split group needs Dataset.groups"
+        )
     return list(
         group_splits(ds.groups, ds.y, n_splits=cfg.seeds, test_size=cfg.test_size, random_state=0)
     )
+
+
+def _load(cfg: BenchConfig):
+    from assemblykit.data import load, znormalise_series
+
+    if not Path(cfg.dataset).exists():  # an archive name: its reader pads and normalises
+        return load(cfg.dataset, znormalise=cfg.znormalise, length_policy=cfg.length_policy)
+    ds = load(cfg.dataset)
+    if cfg.znormalise:
+        ds = dataclasses.replace(ds, X=znormalise_series(ds.X))
+    return ds
 
 
 def _loss(est, X: np.ndarray, y: np.ndarray) -> float | None:
@@ -126,7 +143,9 @@ def _loss(est, X: np.ndarray, y: np.ndarray) -> float | None:
     return None
 
 
-def fit_and_score(spec: str, ds, train: np.ndarray, test: np.ndarray, *, seed: int, cfg: BenchConfig):
+def fit_and_score(
+    spec: str, ds, train: np.ndarray, test: np.ndarray, *, seed: int, cfg: BenchConfig
+):
     """One fit: returns the result row and the fitted estimator."""
     from assemblykit.evaluate import classification_metrics
 
@@ -144,8 +163,8 @@ def fit_and_score(spec: str, ds, train: np.ndarray, test: np.ndarray, *, seed: i
     row = {
         "spec": spec,
         "seed": seed,
-        "n_train": int(len(train)),
-        "n_test": int(len(test)),
+        "n_train": len(train),
+        "n_test": len(test),
         "test_accuracy": test_m["accuracy"],
         "train_accuracy": train_m["accuracy"],
         "mean_class_accuracy": test_m["mean_class_accuracy"],
@@ -202,13 +221,14 @@ def pairwise_tests(rows: list[dict[str, Any]], specs: list[str]) -> list[dict[st
     return out
 
 
-def run_bench(cfg: BenchConfig, *, progress: bool = True, run_dir: str | Path | None = None) -> dict[str, Any]:
+def run_bench(
+    cfg: BenchConfig, *, progress: bool = True, run_dir: str | Path | None = None
+) -> dict[str, Any]:
     """Run the comparison ``cfg`` describes; returns the JSON document also saved as
     ``metrics.json`` in the run directory (whose path is under the ``run_dir`` key)."""
-    from assemblykit.data._loaders import load
     from assemblykit.evaluate import make_run_dir
 
-    ds = load(cfg.dataset, znormalise=cfg.znormalise, length_policy=cfg.length_policy)
+    ds = _load(cfg)
     if ds.y is None:
         raise DataError(f"dataset {cfg.dataset!r} has no class labels; bench compares classifiers")
     splits = _splits(ds, cfg)
@@ -235,19 +255,21 @@ def run_bench(cfg: BenchConfig, *, progress: bool = True, run_dir: str | Path | 
                 bar.advance(task)
 
     models = summarise(rows, cfg.models, ds.n_classes)
-    doc = json_safe({
-        "dataset": cfg.dataset,
-        "dataset_info": {**ds.describe(), "class_names": list(ds.class_names)},
-        "split": cfg.split,
-        "seeds": cfg.seeds,
-        "quick": cfg.quick,
-        "models": models,
-        "paired_tests": pairwise_tests(rows, cfg.models),
-        "paired_test_note": (
-            "per-seed test accuracies; Wilcoxon signed-rank for n >= 6 seeds, paired t-test below"
-        ),
-        "run_dir": str(run),
-    })
+    doc = json_safe(
+        {
+            "dataset": cfg.dataset,
+            "dataset_info": {**ds.describe(), "class_names": list(ds.class_names)},
+            "split": cfg.split,
+            "seeds": cfg.seeds,
+            "quick": cfg.quick,
+            "models": models,
+            "paired_tests": pairwise_tests(rows, cfg.models),
+            "paired_test_note": (
+                "per-seed test accuracies; Wilcoxon signed-rank for n >= 6 seeds, paired t-test below"
+            ),
+            "run_dir": str(run),
+        }
+    )
     write_json(run / "metrics.json", doc)
     if cfg.figures:
         write_bench_report(run, doc, ds, histories, cfg)
@@ -259,7 +281,9 @@ def write_bench_report(run: Path, doc: dict[str, Any], ds, histories, cfg: Bench
     from assemblykit.evaluate._plots import plot_accuracy_ci, plot_confusion, plot_learning_curves
 
     models = doc["models"]
-    rep = Report(f"bench: {cfg.dataset} ({cfg.split} split, {cfg.seeds} seeds{', quick' if cfg.quick else ''})")
+    rep = Report(
+        f"bench: {cfg.dataset} ({cfg.split} split, {cfg.seeds} seeds{', quick' if cfg.quick else ''})"
+    )
     info = doc["dataset_info"]
     rep.text(
         f"Dataset {cfg.dataset}: {info['n']} samples, {info['channels']} channel(s), length "
@@ -267,15 +291,41 @@ def write_bench_report(run: Path, doc: dict[str, Any], ds, histories, cfg: Bench
     )
     rep.heading("Comparison (seed 000 Table 14 columns)")
     rep.table(
-        ["model", "train acc", "test acc", "test acc 95% CI", "train loss", "test loss",
-         "mean class acc", "class acc std", "macro F1", "fit s", "predict s"],
-        [[m["spec"], m["train_accuracy"], m["test_accuracy"], m["test_accuracy_ci95"],
-          m["train_loss"], m["test_loss"], m["mean_class_accuracy"], m["class_accuracy_std"],
-          m["macro_f1"], m["fit_seconds"], m["predict_seconds"]] for m in models],
+        [
+            "model",
+            "train acc",
+            "test acc",
+            "test acc 95% CI",
+            "train loss",
+            "test loss",
+            "mean class acc",
+            "class acc std",
+            "macro F1",
+            "fit s",
+            "predict s",
+        ],
+        [
+            [
+                m["spec"],
+                m["train_accuracy"],
+                m["test_accuracy"],
+                m["test_accuracy_ci95"],
+                m["train_loss"],
+                m["test_loss"],
+                m["mean_class_accuracy"],
+                m["class_accuracy_std"],
+                m["macro_f1"],
+                m["fit_seconds"],
+                m["predict_seconds"],
+            ]
+            for m in models
+        ],
         caption="means over seeds; CI: Student t, 95%",
     )
-    rep.figure(plot_accuracy_ci(models, run / "accuracy_ci.png", title=cfg.dataset),
-               "test accuracy per model with 95% CI")
+    rep.figure(
+        plot_accuracy_ci(models, run / "accuracy_ci.png", title=cfg.dataset),
+        "test accuracy per model with 95% CI",
+    )
     rep.heading("Per-class precision / recall / F1 (seed 004 Table 4)")
     rows = []
     for m in models:
@@ -284,12 +334,21 @@ def write_bench_report(run: Path, doc: dict[str, Any], ds, histories, cfg: Bench
     rep.table(["model", "class", "precision", "recall", "F1"], rows)
     rep.heading("Paired tests between models")
     rep.text(doc["paired_test_note"])
-    rep.table(["model A", "model B", "test", "mean diff", "p-value"],
-              [[t["a"], t["b"], t["test"], t["mean_difference"], t["p_value"]] for t in doc["paired_tests"]])
+    rep.table(
+        ["model A", "model B", "test", "mean diff", "p-value"],
+        [
+            [t["a"], t["b"], t["test"], t["mean_difference"], t["p_value"]]
+            for t in doc["paired_tests"]
+        ],
+    )
     rep.heading("Confusion matrices (summed over seeds)")
     for i, m in enumerate(models):
-        p = plot_confusion(np.array(m["confusion_matrix"]), ds.class_names, run / f"confusion_{i:02d}.png",
-                           title=m["spec"])
+        p = plot_confusion(
+            np.array(m["confusion_matrix"]),
+            ds.class_names,
+            run / f"confusion_{i:02d}.png",
+            title=m["spec"],
+        )
         rep.figure(p, f"confusion matrix: {m['spec']}")
     lc = plot_learning_curves(histories, run / "learning_curves.png")
     if lc is not None:
@@ -327,13 +386,18 @@ class _NoBar:
 def _progress(enabled: bool):
     if not enabled:
         return _NoBar()
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from rich.console import Console
-
     # stderr, so that ``--json`` output on stdout stays one clean document
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=Console(stderr=True), transient=False)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=False,
+    )
 
 
 def bench_json(doc: dict[str, Any]) -> str:
