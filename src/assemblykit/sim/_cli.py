@@ -1,0 +1,160 @@
+"""``assemblykit simulate ...``: run a twin scene's data collection (one function per scene)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+app = typer.Typer(help="Run the digital twin's data-collection protocols.", no_args_is_help=True)
+
+
+def _write_config(config_dict: dict, out: Path) -> Path:
+    import tomli_w
+
+    path = out.with_suffix(".config.toml")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(tomli_w.dumps(config_dict).encode())
+    tmp.replace(path)
+    return path
+
+
+def _samples_already_recorded(out: Path) -> int:
+    """Samples in a finished or partial file at ``out`` (a resumed run skips them)."""
+    from assemblykit.data import load_dataset
+
+    for p in (out.with_name(out.name + ".partial"), out):
+        if p.exists():
+            return len(load_dataset(p))
+    return 0
+
+
+def _class_figures(ds, out: Path) -> list[Path]:
+    """One PNG per class: every force trace (thin) and the class mean (thick)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    paths = []
+    t = (
+        np.arange(1, ds.length + 1) / ds.sample_rate * 1e3
+        if ds.sample_rate
+        else np.arange(ds.length)
+    )
+    for c, name in enumerate(ds.class_names):
+        sel = ds.y == c
+        if not sel.any():
+            continue
+        fig, ax = plt.subplots(figsize=(5, 3.2), dpi=120)
+        ax.plot(t, ds.X[sel, 0].T, color="0.7", lw=0.6)
+        ax.plot(t, ds.X[sel, 0].mean(axis=0), color="C0", lw=2, label=f"mean of {int(sel.sum())}")
+        ax.set_xlabel("time from push start [ms]" if ds.sample_rate else "sample")
+        ax.set_ylabel(f"{ds.channel_names[0]} [{ds.channel_units[0]}]")
+        ax.set_title(f"{out.stem}: {name}")
+        ax.legend(loc="upper left")
+        fig.tight_layout()
+        path = out.with_name(f"{out.stem}_{name}.png")
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+@app.command("btb")
+def btb(
+    out: Path = typer.Option(..., "--out", help="HDF5 dataset to write (resumable)."),
+    quick: bool = typer.Option(
+        False, "--quick", help="Small run: 0.04 mm grid, one push per point."
+    ),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
+    ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML file with BtbConfig fields."),
+    progress: bool = typer.Option(True, "--progress/--no-progress"),
+) -> None:
+    """Board-to-board connector mating (seed 000): Fz series over the tolerance grid."""
+    import time
+
+    from assemblykit.errors import ConfigError
+    from assemblykit.sim.btb import BtbConfig, episode_params, simulate_btb
+
+    d: dict = BtbConfig.quick().to_dict() if quick else {}
+    if config is not None:
+        import tomllib
+
+        try:
+            d.update(tomllib.loads(config.read_text()))
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise typer.BadParameter(f"{config}: {exc}") from None
+    if seed is not None:
+        d["seed"] = seed
+    try:
+        cfg = BtbConfig.from_dict(d)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    n = len(episode_params(cfg)[0])
+    typer.echo(f"btb: {n} pushes, {cfg.episode_duration_s * 1e3:.0f} ms simulated each -> {out}")
+    before = _samples_already_recorded(out)
+    t0 = time.perf_counter()
+    ds = simulate_btb(cfg, out, workers=workers, ray_address=ray_address, progress=progress)
+    wall = time.perf_counter() - t0
+    sim_s = (len(ds) - before) * cfg.episode_duration_s  # one sample per push
+    cfg_path = _write_config(cfg.to_dict(), out)
+    figs = _class_figures(ds, out)
+    typer.echo(
+        f"btb: {len(ds)} series of {ds.length} in {wall:.1f} s wall; "
+        f"{sim_s / wall:.3f} simulated s per wall s ({len(ds) - before} pushes simulated now)"
+    )
+    typer.echo(f"btb: class counts {ds.describe().get('class_counts')}; config {cfg_path}")
+    for p in figs:
+        typer.echo(f"btb: figure {p}")
+
+
+@app.command("peg")
+def peg(
+    out: Path = typer.Option(..., "--out", help="HDF5 dataset of hold windows (traces beside it)."),
+    quick: bool = typer.Option(
+        False, "--quick", help="Small run: 5 x 5 positions 10 mm apart, 2 mm/s, 500 ms hold."
+    ),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
+    ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML file with PegConfig fields."),
+    progress: bool = typer.Option(True, "--progress/--no-progress"),
+) -> None:
+    """Peg-in-hole on a 7-DoF arm (seed 001 §4.2): 121 error positions, F/T + joint torques."""
+    from assemblykit.data import load_dataset
+    from assemblykit.errors import ConfigError
+    from assemblykit.sim.peg import PegConfig, plot_peg_traces, simulate_peg, traces_path
+
+    d: dict = PegConfig.quick().to_dict() if quick else {}
+    if config is not None:
+        import tomllib
+
+        try:
+            d.update(tomllib.loads(config.read_text()))
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise typer.BadParameter(f"{config}: {exc}") from None
+    if seed is not None:
+        d["seed"] = seed
+    try:
+        cfg = PegConfig.from_dict(d)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    n = len(cfg.grid()) * cfg.repeats
+    typer.echo(f"peg: {n} episodes, physics step {cfg.timestep * 1e3:g} ms -> {out}")
+    ds = simulate_peg(
+        cfg, out, workers=workers, ray_address=ray_address, progress=progress, verbose=False
+    )
+    cfg_path = _write_config(cfg.to_dict(), out)
+    fig = plot_peg_traces(load_dataset(traces_path(out)), out.with_suffix(".png"))
+    m = ds.meta
+    typer.echo(
+        f"peg: {len(ds)} samples {tuple(ds.X.shape[1:])} in {m['wall_seconds']:.1f} s wall; "
+        f"{m['realtime_factor']:.1f} simulated s per wall s ({m['sim_seconds']:.0f} s simulated "
+        f"in this run, {workers} worker(s))"
+    )
+    typer.echo(f"peg: class counts {ds.describe().get('class_counts')}; config {cfg_path}")
+    typer.echo(f"peg: traces {traces_path(out)}; figure {fig}")

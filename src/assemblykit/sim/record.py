@@ -1,0 +1,236 @@
+"""Run many simulated episodes: in this process, a process pool or a Ray cluster.
+
+:func:`run_episodes` calls ``fn(params)`` for each item of ``params_list``. ``fn`` must be a
+picklable top-level function and take every random seed from ``params`` (never from global
+state), so the results are the same whichever process or machine computes them.
+
+With ``out`` each finished episode's :class:`~assemblykit.data.Dataset` is appended under its
+key through :class:`~assemblykit.data.DatasetWriter`, always in ``params_list`` order (results
+that finish early wait in memory for their predecessors), so the file is identical for any
+``workers``. The run is resumable: episodes whose key is already in ``<out>.partial`` (or in
+a finished ``out``) are skipped. Ctrl-C (SIGINT) keeps what was appended in the partial file
+and re-raises ``KeyboardInterrupt``; the next call with the same keys carries on.
+
+Example
+-------
+>>> def episode(p):                       # top level, in an importable module
+...     rng = np.random.default_rng(p["seed"])
+...     return Dataset(X=rng.normal(size=(1, 1, 50)))
+>>> params = [{"seed": s} for s in range(100)]
+>>> run_episodes(episode, params, out="data/run.h5", workers=4)
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import shutil
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Any
+
+from assemblykit.errors import ConfigError, DataError
+
+__all__ = ["episode_keys", "run_episodes"]
+
+
+def episode_keys(n: int, prefix: str = "ep") -> list[str]:
+    """Default episode keys ``ep000000``, ``ep000001``, ..."""
+    return [f"{prefix}{i:06d}" for i in range(n)]
+
+
+def _progress(enabled: bool, total: int, done: int, description: str):
+    if not enabled:
+        return None, None
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    prog = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        transient=False,
+    )
+    task = prog.add_task(description, total=total, completed=done)
+    return prog, task
+
+
+def _open_writer(out: Path, template: Any):
+    """A resuming DatasetWriter on ``out`` (a finished ``out`` is resumed, not overwritten)."""
+    from assemblykit.data import Dataset, DatasetWriter, load_dataset
+
+    partial = out.with_name(out.name + ".partial")
+    if out.exists() and not partial.exists():
+        shutil.copy2(out, partial)
+    if template is None:
+        if not partial.exists():
+            return None
+        template = load_dataset(partial)
+    if not isinstance(template, Dataset):
+        raise DataError(f"template must be a Dataset, got {type(template).__name__}")
+    return DatasetWriter(out, template)
+
+
+def run_episodes(
+    fn: Callable[[Any], Any],
+    params_list: Sequence[Any] | Iterable[Any],
+    *,
+    out: str | Path | None = None,
+    template: Any = None,
+    keys: Sequence[str] | None = None,
+    workers: int = 1,
+    ray_address: str | None = None,
+    progress: bool = True,
+    description: str = "episodes",
+    keep_results: bool = True,
+) -> list[Any]:
+    """Run ``fn(params)`` for every ``params``; optionally record each result to HDF5.
+
+    Parameters
+    ----------
+    fn : callable
+        Picklable top-level function ``params -> result``; with ``out`` the result must be a
+        :class:`~assemblykit.data.Dataset` (one episode's samples).
+    params_list : sequence
+        One item per episode, carrying its seed.
+    out : path, optional
+        HDF5 file written through :class:`~assemblykit.data.DatasetWriter` (``.partial``
+        until every episode is in).
+    template : Dataset, optional
+        Header of ``out`` (names, units, meta); default: the partial file's header when
+        resuming, else the first episode's result.
+    keys : sequence of str, optional
+        One unique key per episode (default ``ep000000``...). Resuming matches on keys.
+    workers : int, default 1
+        Processes (``ProcessPoolExecutor`` with the "spawn" start method, safe with MuJoCo
+        and threads); 1 runs in this process.
+    ray_address : str, optional
+        Run on Ray (``"auto"``, ``"local"``, ``"ray://host:10001"``); needs ``pip install ray``.
+    progress : bool, default True
+        Show a rich progress bar.
+    description : str
+        Label of the progress bar.
+    keep_results : bool, default True
+        Return the results; ``False`` drops each one once it is written to ``out`` (long
+        runs whose data live in the file), and the list holds ``None``.
+
+    Returns
+    -------
+    list
+        ``fn``'s results in ``params_list`` order; ``None`` for episodes skipped because
+        ``out`` already held them (load the file for the whole dataset).
+    """
+    params = list(params_list)
+    n = len(params)
+    keys = episode_keys(n) if keys is None else [str(k) for k in keys]
+    if len(keys) != n:
+        raise ConfigError(f"run_episodes: {len(keys)} keys for {n} params")
+    if len(set(keys)) != n:
+        raise ConfigError("run_episodes: keys must be unique")
+    if not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"run_episodes: workers must be an int >= 1, got {workers!r}")
+
+    out_path = Path(out) if out is not None else None
+    writer = _open_writer(out_path, template) if out_path is not None else None
+    done_keys = set(writer.done_keys) if writer is not None else set()
+    todo = [i for i in range(n) if keys[i] not in done_keys]
+    results: list[Any] = [None] * n
+    state = {"writer": writer, "next": 0}
+    ready: dict[int, Any] = {}
+
+    def flush() -> None:
+        # Append in params order so the file does not depend on which worker finished first.
+        while state["next"] < len(todo) and todo[state["next"]] in ready:
+            i = todo[state["next"]]
+            res = ready.pop(i)
+            if out_path is not None:
+                from assemblykit.data import Dataset, DatasetWriter
+
+                if not isinstance(res, Dataset):
+                    raise DataError(
+                        f"episode {keys[i]!r}: fn returned {type(res).__name__}; recording to "
+                        "out needs a Dataset"
+                    )
+                if state["writer"] is None:
+                    state["writer"] = DatasetWriter(out_path, res)
+                state["writer"].append(res, key=keys[i])
+            state["next"] += 1
+
+    def finished(i: int, res: Any) -> None:
+        if keep_results or out_path is None:
+            results[i] = res
+        ready[i] = res
+        flush()
+
+    prog, task = _progress(progress, n, n - len(todo), description)
+    ok = False
+    try:
+        with prog if prog is not None else nullcontext():
+            advance = (lambda: prog.advance(task)) if prog is not None else (lambda: None)
+            if ray_address is not None:
+                _run_ray(fn, params, todo, ray_address, finished, advance)
+            elif workers == 1 or len(todo) <= 1:
+                for i in todo:
+                    finished(i, fn(params[i]))
+                    advance()
+            else:
+                _run_pool(fn, params, todo, workers, finished, advance)
+        ok = True
+    finally:
+        w = state["writer"]
+        if w is not None:
+            if ok:
+                w.close(finalize=True)
+            else:
+                w.close(finalize=False)  # keep the partial file; a rerun resumes it
+    return results
+
+
+def _run_pool(fn, params, todo, workers, finished, advance) -> None:
+    ctx = multiprocessing.get_context("spawn")
+    ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx)
+    try:
+        futures = {ex.submit(fn, params[i]): i for i in todo}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: futures[f]):
+                finished(futures[fut], fut.result())
+                advance()
+    except BaseException:
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+
+
+def _run_ray(fn, params, todo, address, finished, advance) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            "--ray-address / ray_address needs Ray, which is not installed: pip install ray"
+        ) from None
+    if not ray.is_initialized():
+        ray.init(address=None if address == "local" else address, ignore_reinit_error=True)
+    remote = ray.remote(fn)
+    refs = {remote.remote(params[i]): i for i in todo}
+    pending = list(refs)
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                finished(refs[ref], ray.get(ref))
+                advance()
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
