@@ -37,10 +37,6 @@ def _add_subapps() -> None:
 _add_subapps()
 
 
-def main() -> None:  # pragma: no cover - console entry
-    app()
-
-
 def _fail(exc: Exception) -> None:
     typer.echo(f"error: {exc}", err=True)
     raise typer.Exit(2)
@@ -159,3 +155,48 @@ def bench(
                 f"{m['spec']:40s} test acc {fmt(m['test_accuracy'])} CI {fmt(m['test_accuracy_ci95'])}"
             )
         typer.echo(f"run directory: {doc['run_dir']}")
+
+
+@app.command()
+def train(
+    dataset: str = typer.Option(..., "--dataset", help="Archive name or dataset path."),
+    model: str = typer.Option(..., "--model", help="Model SPEC: name or name:key=value,..."),
+    out: str = typer.Option(..., "--out", help="Directory to save the fitted model in."),
+    seed: int = typer.Option(0, "--seed", help="random_state of the model."),
+    quick: bool = typer.Option(False, "--quick", help="Shrink epochs for CPU demos."),
+    device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
+) -> None:
+    """Fit one model (on the official training part if there is one) and save it (no pickle)."""
+    import json
+
+    from assemblykit.errors import AssemblyKitError
+    from assemblykit.tasks.train import train_model
+
+    try:
+        summary = train_model(dataset, model, out, seed=seed, quick=quick, device=device)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    typer.echo(json.dumps(summary, indent=2))
+
+
+@app.command()
+def predict(
+    model_dir: str = typer.Argument(..., help="A directory written by `assemblykit train`."),
+    dataset: str = typer.Option(..., "--dataset", help="Archive name or dataset path."),
+    json_out: bool = typer.Option(False, "--json", help="Print predictions as JSON."),
+) -> None:
+    """Load a saved model and predict a dataset's test part (or every sample)."""
+    import json
+
+    from assemblykit.errors import AssemblyKitError
+    from assemblykit.tasks.train import predict_model
+
+    try:
+        res = predict_model(model_dir, dataset)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    if json_out:
+        typer.echo(json.dumps(res))
+    else:
+        acc = f", accuracy {res['accuracy']:.4f}" if "accuracy" in res else ""
+        typer.echo(f"{res['n']} predictions{acc}")

@@ -1,4 +1,4 @@
-"""Registries: find models, encodings, datasets, scenes and strategies by name.
+"""Registries: find models, encodings, scenes and strategies by name.
 
 A registry is a decorator that files a factory under a name (timm's ``_registry.py`` idea)
 plus :meth:`Registry.list` with filters. Registration happens when the defining module is
@@ -114,7 +114,6 @@ class Registry:
 # a new module appends itself with ``add_module`` only if it is outside these packages.
 MODELS = Registry("model", ["assemblykit.models"])
 ENCODINGS = Registry("encoding", ["assemblykit.encode"])
-DATASETS = Registry("dataset", ["assemblykit.data"])
 SCENES = Registry("scene", ["assemblykit.sim"])
 STRATEGIES = Registry("strategy", ["assemblykit.control"])
 

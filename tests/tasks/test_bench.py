@@ -1,0 +1,108 @@
+"""End-to-end bench runs: the published UCR figures, the run directory and the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from assemblykit.cli import app
+from assemblykit.data import Dataset
+from assemblykit.errors import ConfigError, DataError
+from assemblykit.tasks.bench import BenchConfig, run_bench
+
+
+def test_gunpoint_reproduces_published_1nn_dtw_and_ed_exactly(tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(
+        app,
+        [
+            "bench",
+            "--dataset",
+            "GunPoint",
+            "--model",
+            "knn-dtw:window=1.0",
+            "--model",
+            "knn-dtw:window=0",
+            "--split",
+            "archive",
+            "--json",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    acc = {m["spec"]: m["test_accuracy"] for m in doc["models"]}
+    # UCR archive: 1NN-DTW (full window) error 0.0933, 1NN-ED error 0.0867 on 150 test series
+    assert acc["knn-dtw:window=1.0"] == pytest.approx(136 / 150, abs=1e-12)
+    assert round(acc["knn-dtw:window=1.0"], 4) == 0.9067
+    assert round(acc["knn-dtw:window=0"], 4) == 0.9133
+    for m in doc["models"]:
+        for key in (
+            "spec",
+            "test_accuracy",
+            "test_accuracy_ci95",
+            "fit_seconds",
+            "predict_seconds",
+        ):
+            assert key in m
+        lo, hi = m["test_accuracy_ci95"]  # deterministic model: zero-width interval over 3 seeds
+        assert lo == pytest.approx(hi)
+    run = doc["run_dir"]
+    for name in (
+        "config.toml",
+        "results.csv",
+        "metrics.json",
+        "report.md",
+        "report.html",
+        "accuracy_ci.png",
+    ):
+        assert (tmp_path / run.split(str(tmp_path))[-1].lstrip("/") / name).exists(), name
+    assert BenchConfig.from_toml(f"{run}/config.toml").models == [
+        "knn-dtw:window=1.0",
+        "knn-dtw:window=0",
+    ]
+
+
+def test_stratified_and_group_splits_on_a_saved_dataset(tmp_path):
+    rng = np.random.default_rng(0)
+    n = 60
+    y = np.arange(n) % 2
+    t = np.linspace(0, 1, 40)
+    X = np.sin(2 * np.pi * (2 + 3 * y[:, None]) * t) + 0.1 * rng.normal(size=(n, 40))
+    path = Dataset(X=X, y=y, class_names=["slow", "fast"], groups=np.arange(n) // 3).save(
+        tmp_path / "d.h5"
+    )
+    for split in ("stratified", "group"):
+        doc = run_bench(
+            BenchConfig(
+                dataset=str(path),
+                models=["knn-dtw:window=0.1"],
+                split=split,
+                seeds=2,
+                out=str(tmp_path),
+                figures=False,
+            ),
+            progress=False,
+        )
+        m = doc["models"][0]
+        assert m["n_seeds"] == 2 and m["test_accuracy"] > 0.9
+    with pytest.raises(DataError, match="no official train/test split"):
+        run_bench(
+            BenchConfig(dataset=str(path), models=["knn-dtw"], split="archive", out=str(tmp_path))
+        )
+
+
+def test_bad_bench_input_is_a_clear_cli_error(tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(
+        app, ["bench", "--dataset", "NoSuchSet", "--model", "knn-dtw", "--out", str(tmp_path)]
+    )
+    assert res.exit_code == 2 and "NoSuchSet" in res.output
+    res = runner.invoke(
+        app, ["bench", "--dataset", "GunPoint", "--model", "no-such-model", "--out", str(tmp_path)]
+    )
+    assert res.exit_code == 2 and "unknown model 'no-such-model'" in res.output
+    with pytest.raises(ConfigError, match="split must be one of"):
+        BenchConfig(dataset="GunPoint", models=["knn-dtw"], split="random")
