@@ -33,6 +33,7 @@ TINY: dict[str, dict] = {
     "lstm-fcn": dict(lstm_units=2, filters=(4, 4, 4), **_NET),
     "minirocket": dict(n_kernels=84, random_state=0),
     "random-forest": dict(n_estimators=5, random_state=0),
+    "knn-dtw": dict(k=3, window=0.2, n_jobs=1),
 }
 
 

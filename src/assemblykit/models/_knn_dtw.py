@@ -181,6 +181,10 @@ class KNeighborsDTWClassifier(ClassifierMixin, BaseEstimator):
         ):
             raise ValueError(f"n_jobs must be a non-zero integer or None, got {n_jobs!r}")
 
+    def registry_name(self) -> str:
+        """Name in :data:`assemblykit.registry.MODELS` (used when the model is saved)."""
+        return "knn-dtw"
+
     def fit(self, X, y):
         """Store the training series and their envelopes.
 
@@ -203,6 +207,7 @@ class KNeighborsDTWClassifier(ClassifierMixin, BaseEstimator):
         self.radius_ = _dtw.sakoe_chiba_radius(X.shape[2], float(self.window))
         self.upper_, self.lower_ = _dtw.envelopes(self.X_, self.radius_)
         self.n_features_in_ = X.shape[1] * X.shape[2]
+        self.n_channels_, self.n_timepoints_ = X.shape[1], X.shape[2]
         return self
 
     def kneighbors(self, X, k=None):

@@ -42,6 +42,7 @@ TRUSTED_TYPES: frozenset[str] = frozenset(
         # skops trusts builtins, numpy arrays and dtypes, and scikit-learn's estimators by
         # default; these are the rest of what our baselines contain.
         "assemblykit.models._baselines.MiniRocketSeriesClassifier",
+        "assemblykit.models._knn_dtw.KNeighborsDTWClassifier",
         "assemblykit.models._baselines.RandomForestSeriesClassifier",
         "aeon.classification.convolution_based._minirocket.MiniRocketClassifier",
         "aeon.transformations.collection.convolution_based._minirocket.MiniRocket",
