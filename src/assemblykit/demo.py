@@ -74,6 +74,122 @@ def _knn_dtw(root: Path, rep: Report) -> None:
     rep.text(f"run directory: {doc['run_dir']}")
 
 
+SEED000_MODELS = [
+    "rp-cnn:head=softmax",
+    "rp-cnn:head=l2svm,optimizer=adam",
+    "rp-cnn:head=l2svm,optimizer=sgd",
+    "gasf-cnn",
+    "gadf-cnn",
+    "mtf-cnn",
+    "lstm",
+    "knn-dtw:window=0.1",
+    "minirocket",
+    "inceptiontime",
+    "lstm-fcn",
+]
+
+
+@stage("zoo")
+def _zoo(root: Path, rep: Report) -> None:
+    from assemblykit.tasks.bench import BenchConfig, run_bench
+
+    cfg = BenchConfig(
+        dataset="GunPoint",
+        models=SEED000_MODELS,
+        split="archive",
+        seeds=2,
+        quick=True,
+        out=str(root / "runs"),
+    )
+    doc = run_bench(cfg)
+    rep.heading("Seed 000's comparison plus strong baselines (GunPoint, quick mode, 2 seeds)")
+    rep.text(
+        "Quick mode caps training at 20 epochs and encodes series after PAA to 64 points: "
+        "figures show the pipeline works, not the models' best accuracy (see "
+        "benchmarks/zoo.py for the paper configurations)."
+    )
+    rep.table(
+        ["model", "test acc", "95% CI", "mean class acc", "test loss", "fit s"],
+        [
+            [
+                m["spec"],
+                m["test_accuracy"],
+                m["test_accuracy_ci95"],
+                m["mean_class_accuracy"],
+                m["test_loss"],
+                m["fit_seconds"],
+            ]
+            for m in doc["models"]
+        ],
+    )
+    rep.figure(Path(doc["run_dir"]) / "accuracy_ci.png", "test accuracy with 95% CI")
+    rep.text(f"full report: {doc['run_dir']}/report.html")
+
+
+@stage("twin")
+def _twin(root: Path, rep: Report) -> None:
+    from assemblykit.sim.btb import BtbConfig, simulate_btb
+    from assemblykit.sim.peg import PegConfig, plot_peg_traces, simulate_peg, traces_path
+    from assemblykit.tasks.bench import BenchConfig, run_bench
+
+    data = root / "data"
+    btb = simulate_btb(BtbConfig.quick(repetitions=2), data / "btb.h5", workers=2)
+    rep.heading("Digital twin I: board-to-board connector (seed 000 protocol, quick grid)")
+    rep.figure(
+        _btb_traces(btb, root / "btb_force_traces.png"),
+        "tared Fz during the push, per alignment class (thin: pushes, thick: mean)",
+    )
+    doc = run_bench(
+        BenchConfig(
+            dataset=str(data / "btb.h5"),
+            models=["rp-cnn", "knn-dtw:window=0.2", "lstm", "minirocket"],
+            split="group",
+            seeds=3,
+            quick=True,
+            out=str(root / "runs"),
+        )
+    )
+    rep.text(
+        f"{len(btb)} pushes; classes {list(btb.class_names)}. Models compared with a "
+        "group-aware split (repeated pushes at one grid point stay on one side)."
+    )
+    rep.table(
+        ["model", "test acc", "95% CI", "mean class acc"],
+        [
+            [m["spec"], m["test_accuracy"], m["test_accuracy_ci95"], m["mean_class_accuracy"]]
+            for m in doc["models"]
+        ],
+    )
+    rep.text(f"bench report: {doc['run_dir']}/report.html")
+    peg = simulate_peg(PegConfig.quick(), data / "peg.h5", workers=2, verbose=False)
+    from assemblykit.data import load_dataset
+
+    fig = plot_peg_traces(load_dataset(traces_path(data / "peg.h5")), root / "peg_traces.png")
+    rep.heading("Digital twin I: peg-in-hole on the 7-DoF arm (seed 001 protocol, quick grid)")
+    rep.text(f"{len(peg)} error positions; hold-window channels {list(peg.channel_names)}.")
+    rep.figure(fig, "wrist force/torque around contact, per error area")
+
+
+def _btb_traces(ds, path: Path) -> Path:
+    import numpy as np
+
+    from assemblykit.evaluate._plots import _plt, _save
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, ds.n_classes, figsize=(3.0 * ds.n_classes, 2.8), sharey=True)
+    t = np.arange(ds.length) / (ds.sample_rate or 1.0) * 1e3
+    for c, ax in enumerate(np.atleast_1d(axes)):
+        sel = ds.y == c
+        if sel.any():
+            ax.plot(t, ds.X[sel, 0].T, color="0.7", lw=0.6)
+            ax.plot(t, ds.X[sel, 0].mean(axis=0), lw=2)
+        ax.set_title(f"{ds.class_names[c]} (n={int(sel.sum())})", fontsize=9)
+        ax.set_xlabel("ms")
+    np.atleast_1d(axes)[0].set_ylabel(f"{ds.channel_names[0]} [{ds.channel_units[0]}]")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def _plot_sweep(path: Path, windows, accs) -> None:
     from assemblykit.evaluate._plots import _plt, _save
 

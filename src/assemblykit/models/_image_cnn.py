@@ -59,6 +59,10 @@ from assemblykit.models._torch_base import (
 )
 from assemblykit.registry import ENCODINGS, MODELS
 
+# ``quick=True`` encodes series longer than this after PAA to this length (images of at most
+# 64 x 64); the paper configuration (quick=False) encodes the series as given.
+QUICK_MAX_LENGTH = 64
+
 HEADS = ("softmax", "l2svm")
 L2_LAYERS = ("output", "dense", "none")
 
@@ -247,6 +251,14 @@ class ImageCNNClassifier(SeriesNetClassifier):
                     f"{len(getattr(self, layers))}; give at most one dropout per layer"
                 )
         encoder = self._build_encoder()
+        if self.quick and length > QUICK_MAX_LENGTH:
+            # Quick (CPU demo) runs shorten long series by PAA before encoding: image side,
+            # and with it the first dense layer, grow with the square of the length.
+            from assemblykit.encode import PAAModule
+
+            encoder = nn.Sequential(
+                PAAModule(window_size=None, output_size=QUICK_MAX_LENGTH), encoder
+            )
         with torch.no_grad():
             image = encoder(torch.randn(1, n_channels, length))  # (1, c, S, S)
         backbone = ImageCNN(
