@@ -19,19 +19,16 @@ app = typer.Typer(
 
 
 def _add_subapps() -> None:
-    import importlib
+    # Sub-command groups live beside their packages; their modules import nothing heavy.
+    from assemblykit.control._cli import app as assemble_app
+    from assemblykit.ingest._cli import app as ingest_app
+    from assemblykit.sim._cli import app as simulate_app
+    from assemblykit.tasks._tune_cli import tune
 
-    for module, name in (
-        ("assemblykit.sim._cli", "simulate"),
-        ("assemblykit.ingest._cli", "ingest"),
-    ):
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if not module.startswith(str(exc.name)):
-                raise
-            continue
-        app.add_typer(mod.app, name=name)
+    app.add_typer(simulate_app, name="simulate")
+    app.add_typer(ingest_app, name="ingest")
+    app.add_typer(assemble_app, name="assemble")
+    app.command("tune")(tune)
 
 
 _add_subapps()

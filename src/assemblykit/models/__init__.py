@@ -35,3 +35,4 @@ __all__ += [
     "save_model",
     "squared_hinge",
 ]
+from assemblykit.models._dnn import DNNClassifier, DNNRegressor, load_regressor, save_regressor  # noqa: E402, F401  (registers "dnn-regression", "dnn-classifier")

@@ -1,0 +1,101 @@
+"""``assemblykit assemble ...``: closed-loop trials on the digital twin (mounted by the lead)."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+
+app = typer.Typer(help="Closed-loop assembly trials on the digital twin.", no_args_is_help=True)
+
+
+def _fail(exc: Exception) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def peg(
+    model: str = typer.Option(
+        None, "--model", help="Predictor run directory (from `tune` or train_predictor)."
+    ),
+    trials: int = typer.Option(200, "--trials", help="Start states (each run by every strategy)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the start states and randomisation."),
+    strategy: list[str] = typer.Option(
+        None,
+        "--strategy",
+        help="Strategies (repeatable); default search-and-hop, search-and-insert, spiral, straight-descent.",
+    ),
+    error_mm: float = typer.Option(20.0, "--error-mm", help="Start errors uniform in ±this [mm]."),
+    time_limit: float = typer.Option(15.0, "--time-limit", help="Seconds per trial."),
+    max_force: float = typer.Option(40.0, "--max-force", help="Safety force limit [N]."),
+    workers: int = typer.Option(1, "--workers", help="Processes."),
+    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
+    no_gif: bool = typer.Option(False, "--no-gif", help="Skip the rendered example GIF."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Peg-in-hole trials: the learned search-and-insert against spiral and straight descent."""
+    from assemblykit.control.trials import PegTrialConfig, run_peg_trials
+    from assemblykit.errors import AssemblyKitError
+
+    try:
+        names = list(strategy) if strategy else (
+            ["search-and-hop", "search-and-insert", "spiral", "straight-descent"] if model else ["spiral", "straight-descent"]
+        )  # fmt: skip
+        cfg = PegTrialConfig(
+            model=model or "", trials=trials, seed=seed, strategies=names, error_mm=error_mm,
+            time_limit_s=time_limit, max_force_n=max_force, workers=workers, out=out, gif=not no_gif,
+        )  # fmt: skip
+        doc = run_peg_trials(cfg, ray_address=ray_address, progress=not json_out)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    if json_out:
+        typer.echo(json.dumps(doc, indent=2))
+        return
+    for name, s in doc["strategies"].items():
+        ci = s["success_rate_ci95"]
+        typer.echo(
+            f"{name:20s} success {s['success_rate']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] (Wilson)  "
+            f"median {s['median_seconds'] if s['median_seconds'] is not None else float('nan'):.2f} s  "
+            f"peak {s['peak_force_max']:.1f} N  safety events {s['safety_violations']}"
+        )
+    typer.echo(f"wrote {doc['run_dir']}")
+
+
+@app.command()
+def btb(
+    model: str = typer.Option(
+        ..., "--model", help="Predictor directory of a BtB region classifier."
+    ),
+    trials: int = typer.Option(200, "--trials"),
+    seed: int = typer.Option(0, "--seed"),
+    max_force: float = typer.Option(
+        40.0, "--max-force", help="Force limit per push [N] (seed 000: 40 N)."
+    ),
+    workers: int = typer.Option(1, "--workers", help="Processes."),
+    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    out: str = typer.Option("runs", "--out"),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """BtB connector mating (seed 000 §4.6.2): probe, region, correct, mate; vs blind mating."""
+    from assemblykit.control.trials import run_btb_trials
+    from assemblykit.errors import AssemblyKitError
+
+    try:
+        doc = run_btb_trials(
+            model, trials=trials, seed=seed, max_force_n=max_force, workers=workers,
+            ray_address=ray_address, out=out, progress=not json_out,
+        )  # fmt: skip
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    if json_out:
+        typer.echo(json.dumps(doc, indent=2))
+        return
+    for name, s in doc["strategies"].items():
+        ci = s["success_rate_ci95"]
+        typer.echo(
+            f"{name:12s} success {s['success_rate']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] (Wilson)  "
+            f"peak {s['peak_force_max']:.1f} N  safety events {s['safety_violations']}"
+        )
+    typer.echo(f"wrote {doc['run_dir']}")

@@ -1,0 +1,266 @@
+"""The safety layer between every strategy and the robot.
+
+:class:`SafeRobot` wraps a :class:`~assemblykit.control.robot.Robot` and checks, on every
+command and at every sensor sample while the robot runs:
+
+- **force**: ``|F|`` of the tared wrench above ``max_force_n`` (default 40 N: the rated
+  insertion force of the seed-000 BtB connector, §4.6.2, and the limit the brief sets for
+  the peg); checked at every sample, not only once per control cycle;
+- **step size**: a commanded relative move longer than ``max_step_mm`` in one cycle;
+- **workspace**: a commanded target outside ``workspace_mm`` (task frame);
+- **watchdog**: sensor data older than ``max_sensor_age_s`` (``time() - sensor_time()``);
+- **non-finite values**: a NaN/inf command (e.g. from a prediction) or sensor reading.
+
+A violation is never clipped away: it is recorded as a :class:`SafetyEvent`, the robot
+retracts ``retract_mm`` straight up at ``retract_speed_mm_s`` and
+:class:`~assemblykit.errors.SafetyError` is raised to the strategy's runner, which stops
+the trial. The events are counted in the trial report.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from assemblykit.errors import ConfigError, SafetyError
+
+__all__ = ["SafeRobot", "SafetyEvent", "SafetyLimits", "SAFETY_KINDS"]
+
+SAFETY_KINDS = ("force", "step", "workspace", "stale_sensor", "non_finite")
+
+
+@dataclass
+class SafetyLimits:
+    """Limits the safety layer enforces (task frame, mm, N, s).
+
+    Parameters
+    ----------
+    max_force_n : float, default 40
+        Largest allowed contact force magnitude ``|F|``.
+    max_step_mm : float, default 2
+        Largest commanded relative move per command (one control cycle).
+    workspace_mm : 3 pairs, default ((-30, 30), (-30, 30), (-6, 10))
+        Allowed commanded TCP target per axis.
+    max_sensor_age_s : float, default 0.05
+        Oldest acceptable sensor sample (watchdog).
+    retract_mm, retract_speed_mm_s : float, default 3, 10
+        The retraction after a violation.
+    """
+
+    max_force_n: float = 40.0
+    max_step_mm: float = 2.0
+    workspace_mm: tuple[tuple[float, float], ...] = ((-30.0, 30.0), (-30.0, 30.0), (-6.0, 10.0))
+    max_sensor_age_s: float = 0.05
+    retract_mm: float = 3.0
+    retract_speed_mm_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_force_n", "max_step_mm", "max_sensor_age_s", "retract_speed_mm_s"):
+            v = getattr(self, name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not v > 0
+                or not math.isfinite(v)
+            ):
+                raise ConfigError(f"SafetyLimits.{name} must be a finite number > 0, got {v!r}")
+            setattr(self, name, float(v))
+        if not isinstance(self.retract_mm, (int, float)) or not self.retract_mm >= 0:
+            raise ConfigError(f"SafetyLimits.retract_mm must be >= 0, got {self.retract_mm!r}")
+        try:
+            ws = tuple((float(lo), float(hi)) for lo, hi in self.workspace_mm)
+        except (TypeError, ValueError):
+            ws = ()
+        if len(ws) != 3 or any(not lo < hi for lo, hi in ws):
+            raise ConfigError(
+                f"SafetyLimits.workspace_mm must be 3 (low, high) pairs with low < high, got "
+                f"{self.workspace_mm!r}"
+            )
+        self.workspace_mm = ws
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["workspace_mm"] = [list(p) for p in self.workspace_mm]
+        return d
+
+
+@dataclass
+class SafetyEvent:
+    """One violation: what, when, the offending value and the limit."""
+
+    kind: str
+    time: float
+    value: float
+    limit: float
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class _Stats:
+    peak_force: float = 0.0
+    commands: int = 0
+    events: list[SafetyEvent] = field(default_factory=list)
+
+
+class SafeRobot:
+    """A :class:`~assemblykit.control.robot.Robot` whose commands and readings are checked.
+
+    Parameters
+    ----------
+    robot : Robot
+    limits : SafetyLimits, optional
+
+    Attributes
+    ----------
+    events : list of SafetyEvent
+        Every violation so far (a trial stops at the first).
+    peak_force : float
+        Largest ``|F|`` seen at any sample [N], retraction included.
+    stopped : bool
+        A violation happened; further commands raise :class:`SafetyError`.
+    """
+
+    def __init__(self, robot: Any, limits: SafetyLimits | None = None):
+        self.robot = robot
+        self.limits = limits if limits is not None else SafetyLimits()
+        self._stats = _Stats()
+        self.stopped = False
+        self._target = np.asarray(robot.pose(), dtype=float)[:3].copy()
+
+    # ---- reads pass through (the watchdog is checked while stepping) -------------------
+    @property
+    def channel_names(self) -> tuple[str, ...]:
+        return self.robot.channel_names
+
+    @property
+    def sample_rate(self) -> float:
+        return float(self.robot.sample_rate)
+
+    def pose(self) -> np.ndarray:
+        return self.robot.pose()
+
+    def wrench(self) -> np.ndarray:
+        return self.robot.wrench()
+
+    def joint_torques(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.robot.joint_torques()
+
+    def history(self, n: int) -> np.ndarray:
+        return self.robot.history(n)
+
+    def time(self) -> float:
+        return self.robot.time()
+
+    def sensor_time(self) -> float:
+        return self.robot.sensor_time()
+
+    @property
+    def events(self) -> list[SafetyEvent]:
+        return self._stats.events
+
+    @property
+    def peak_force(self) -> float:
+        return self._stats.peak_force
+
+    @property
+    def target(self) -> np.ndarray:
+        """The commanded TCP position [mm] (start pose plus every accepted move)."""
+        return self._target.copy()
+
+    def counts(self) -> dict[str, int]:
+        """Violations per kind (every kind of :data:`SAFETY_KINDS`, zeros included)."""
+        out = dict.fromkeys(SAFETY_KINDS, 0)
+        for e in self._stats.events:
+            out[e.kind] = out.get(e.kind, 0) + 1
+        return out
+
+    # ---- checked commands ---------------------------------------------------------------
+    def check_finite(self, value: Any, what: str) -> np.ndarray:
+        """Return ``value`` as an array, or stop if it holds NaN/inf (e.g. a prediction)."""
+        arr = np.asarray(value, dtype=float)
+        if not np.isfinite(arr).all():
+            self._violate("non_finite", math.nan, math.nan, f"{what} is not finite: {arr.tolist()}")
+        return arr
+
+    def move_relative(self, delta_mm: Any) -> None:
+        """Command a relative move after checking it; a violation stops and retracts."""
+        if self.stopped:
+            raise SafetyError("the safety layer has stopped this robot; start a new trial")
+        delta = np.asarray(delta_mm, dtype=float).reshape(-1)
+        if delta.shape != (3,):
+            raise ConfigError(f"move_relative needs 3 values (dx, dy, dz) in mm, got {delta.shape}")
+        self.check_finite(delta, "commanded move")
+        lim = self.limits
+        length = float(np.linalg.norm(delta))
+        if length > lim.max_step_mm:
+            self._violate(
+                "step", length, lim.max_step_mm,
+                f"commanded step {length:.3f} mm exceeds max_step_mm={lim.max_step_mm} mm",
+            )  # fmt: skip
+        new = self._target + delta
+        for axis, (v, (lo, hi)) in enumerate(zip(new, lim.workspace_mm, strict=True)):
+            if not lo <= v <= hi:
+                self._violate(
+                    "workspace", float(v), hi if v > hi else lo,
+                    f"target {'xyz'[axis]} = {v:.3f} mm is outside the workspace [{lo}, {hi}] mm",
+                )  # fmt: skip
+        self.robot.move_relative(delta)
+        self._target = new
+        self._stats.commands += 1
+
+    def step(self, seconds: float) -> None:
+        """Run the robot for ``seconds``, checking force and watchdog at every sample."""
+        if self.stopped:
+            raise SafetyError("the safety layer has stopped this robot; start a new trial")
+        dt = 1.0 / self.sample_rate
+        for _ in range(max(1, int(round(seconds / dt)))):
+            self.robot.step(dt)
+            self._check_sample()
+
+    def _check_sample(self) -> None:
+        lim = self.limits
+        w = np.asarray(self.robot.wrench(), dtype=float)
+        if not np.isfinite(w).all():
+            self._violate(
+                "non_finite", math.nan, math.nan, f"wrench reading is not finite: {w.tolist()}"
+            )
+        f = float(np.linalg.norm(w[:3]))
+        self._stats.peak_force = max(self._stats.peak_force, f)
+        if f > lim.max_force_n:
+            self._violate(
+                "force", f, lim.max_force_n,
+                f"contact force {f:.1f} N exceeds max_force_n={lim.max_force_n} N",
+            )  # fmt: skip
+        age = float(self.robot.time() - self.robot.sensor_time())
+        if not age <= lim.max_sensor_age_s:
+            self._violate(
+                "stale_sensor", age, lim.max_sensor_age_s,
+                f"sensor data is {age * 1000:.1f} ms old (watchdog {lim.max_sensor_age_s * 1000:.0f} ms)",
+            )  # fmt: skip
+
+    def _violate(self, kind: str, value: float, limit: float, message: str) -> None:
+        event = SafetyEvent(kind, float(self.robot.time()), float(value), float(limit), message)
+        self._stats.events.append(event)
+        self.stopped = True
+        self._retract()
+        raise SafetyError(message)
+
+    def _retract(self) -> None:
+        """Straight up by ``retract_mm`` (unchecked commands: this is the way out)."""
+        lim = self.limits
+        dt = 1.0 / self.sample_rate
+        dz = lim.retract_speed_mm_s * dt
+        n = int(math.ceil(lim.retract_mm / dz)) if lim.retract_mm > 0 else 0
+        for _ in range(n):
+            self.robot.move_relative(np.array([0.0, 0.0, dz]))
+            self._target[2] += dz
+            self.robot.step(dt)
+            w = np.asarray(self.robot.wrench(), dtype=float)
+            if np.isfinite(w).all():
+                self._stats.peak_force = max(self._stats.peak_force, float(np.linalg.norm(w[:3])))

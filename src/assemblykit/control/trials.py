@@ -1,0 +1,502 @@
+"""Closed-loop trials on the twin: learned strategies against model-free baselines.
+
+``assemblykit assemble peg`` runs :func:`run_peg_trials`: ``trials`` start states with
+random errors uniform in ``±error_mm`` (default ±20 mm, the collection's error region),
+each run by every strategy from the *same* start state and the same randomisation draw
+(friction, stiffness, hole and grasp errors, sensor errors). Per strategy the report gives
+the success rate with a 95 % **Wilson score** interval (a proportion near 0 or 1 keeps a
+sensible interval, unlike the normal approximation), median seconds and control cycles to
+insert (successful trials), peak contact force and the safety events by kind; figures
+show success vs time, peak-force histograms, example force traces and XY paths, and a GIF
+of one example trial rendered offscreen by MuJoCo (EGL when there is no display).
+
+``assemblykit assemble btb`` runs :func:`run_btb_trials`: the seed-000 mating loop against
+blind mating at the nominal position.
+
+Trials run in processes or on Ray through :func:`assemblykit.sim.record.run_episodes`;
+every trial is seeded from ``(seed, trial index)``, so results do not depend on where they
+ran.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from assemblykit._io import json_safe, write_csv, write_json
+from assemblykit.config import Config
+from assemblykit.control._loop import run_strategy
+from assemblykit.control.safety import SAFETY_KINDS, SafetyLimits
+from assemblykit.errors import ConfigError
+
+__all__ = [
+    "PegTrialConfig",
+    "run_peg_trials",
+    "summarise_trials",
+    "wilson_interval",
+]
+
+LEARNED = "search-and-insert"
+# Trial randomisation draws live far from the collection's episode indices (0, 1, ...), so
+# a trial never replays a training episode's friction, errors and sensor noise.
+_TRIAL_EPISODE_BASE = 1_000_000
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> list[float] | None:
+    """Wilson score interval ``[low, high]`` of a proportion ``successes / n``."""
+    from scipy import stats
+
+    if n <= 0:
+        return None
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+@dataclasses.dataclass
+class PegTrialConfig(Config):
+    """Closed-loop peg trials (``assemblykit assemble peg``)."""
+
+    config_type: ClassVar[str] = "peg-trials"
+
+    model: str = ""
+    trials: int = 200
+    seed: int = 0
+    error_mm: float = 20.0
+    time_limit_s: float = 15.0
+    strategies: list[str] = dataclasses.field(
+        default_factory=lambda: ["search-and-hop", LEARNED, "spiral", "straight-descent"]
+    )
+    contact_force_n: float = 30.0
+    search_force_n: float = 20.0
+    max_force_n: float = 40.0
+    max_step_mm: float = 2.0
+    examples: int = 3
+    gif: bool = True
+    workers: int = 1
+    out: str = "runs"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.trials, int) or self.trials < 1:
+            raise ConfigError(f"trials must be an int >= 1, got {self.trials!r}")
+        if not self.error_mm > 0 or not self.time_limit_s > 0:
+            raise ConfigError("error_mm and time_limit_s must be > 0")
+        from assemblykit.registry import STRATEGIES
+
+        for s in self.strategies:
+            STRATEGIES.get(s)
+        learned = [s for s in self.strategies if STRATEGIES.get(s).tags.get("learned")]
+        if learned and not self.model:
+            raise ConfigError(f"strategies {learned} need a model (--model RUN_DIR)")
+
+
+_PREDICTORS: dict[str, Any] = {}
+
+
+def _predictor(path: str) -> Any:
+    """One loaded predictor per process (workers load it once, not per trial)."""
+    if path not in _PREDICTORS:
+        import torch
+
+        from assemblykit.control.predictor import Predictor
+
+        torch.set_num_threads(1)  # one trial per process: no thread oversubscription
+        _PREDICTORS[path] = Predictor.load(path)
+    return _PREDICTORS[path]
+
+
+def _make_strategy(name: str, model: str, **params: Any) -> Any:
+    from assemblykit.registry import STRATEGIES
+
+    if STRATEGIES.get(name).tags.get("learned"):
+        return STRATEGIES.create(name, predictor=_predictor(model), **params)
+    return STRATEGIES.create(name, **params)
+
+
+def _peg_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every strategy on one start state (top level: picklable for processes and Ray)."""
+    from assemblykit.control.twin_robot import PegTwinRobot
+    from assemblykit.sim.peg import PegConfig
+
+    scene = PegConfig.from_dict(params["scene"])
+    limits = SafetyLimits(**params["limits"])
+    out = []
+    for name in params["strategies"]:
+        strategy = _make_strategy(
+            name, params["model"], contact_force_n=params["contact_force_n"],
+            search_force_n=params["search_force_n"],
+        )  # fmt: skip
+        robot = PegTwinRobot(
+            scene,
+            episode=params["episode"],
+            start_mm=tuple(params["start_mm"]),
+            max_seconds=params["time_limit_s"] + 2.0,
+        )
+        t0 = time.perf_counter()
+        res = run_strategy(
+            robot,
+            strategy,
+            limits=limits,
+            time_limit_s=params["time_limit_s"],
+            record=params["record"],
+        )
+        row = res.to_dict()
+        row.update(
+            strategy=name,
+            trial=params["trial"],
+            start_mm=list(params["start_mm"]),
+            start_error_mm=robot.start_error_mm.tolist(),
+            final_error_mm=robot.true_error_mm().tolist(),
+            wall_seconds=time.perf_counter() - t0,
+        )
+        out.append(row)
+    return out
+
+
+def summarise_trials(
+    rows: list[dict[str, Any]], strategies: list[str]
+) -> dict[str, dict[str, Any]]:
+    """Per strategy: success rate + Wilson 95 % CI, medians, peak force, safety events."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in strategies:
+        mine = [r for r in rows if r["strategy"] == name]
+        n = len(mine)
+        ok = [r for r in mine if r["success"]]
+        counts = dict.fromkeys(SAFETY_KINDS, 0)
+        for r in mine:
+            for k, v in r["safety_counts"].items():
+                counts[k] = counts.get(k, 0) + v
+        peaks = [r["peak_force"] for r in mine]
+        lat = [v for r in mine for v in r["latency_s"]]
+        out[name] = {
+            "trials": n,
+            "successes": len(ok),
+            "success_rate": len(ok) / n if n else None,
+            "success_rate_ci95": wilson_interval(len(ok), n),
+            "ci_method": "Wilson score",
+            "median_seconds": float(np.median([r["seconds"] for r in ok])) if ok else None,
+            "median_steps": float(np.median([r["steps"] for r in ok])) if ok else None,
+            "peak_force_max": float(max(peaks)) if peaks else None,
+            "peak_force_median": float(np.median(peaks)) if peaks else None,
+            "safety_violations": int(sum(counts.values())),
+            "safety_by_kind": counts,
+            "status_counts": {
+                s: sum(r["status"] == s for r in mine)
+                for s in ("success", "time_limit", "step_limit", "safety")
+            },
+            "cycle_latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat else None,
+            "cycle_latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat else None,
+        }
+    return out
+
+
+def _scene_config(model: str, scene: dict[str, Any] | None) -> dict[str, Any]:
+    """The predictor's collection config (so the twin is the one it was trained on)."""
+    from assemblykit.sim.peg import PegConfig
+
+    base: dict[str, Any] = {}
+    if model:
+        info = _predictor(model).info
+        base = dict(info.get("dataset_config") or {})
+    base.update(scene or {})
+    return PegConfig.from_dict(base).to_dict() if base else PegConfig().to_dict()
+
+
+def run_peg_trials(
+    cfg: PegTrialConfig,
+    *,
+    scene: dict[str, Any] | None = None,
+    ray_address: str | None = None,
+    progress: bool = True,
+    run_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Run the peg trials ``cfg`` describes; returns (and saves as metrics.json) the summary.
+
+    Parameters
+    ----------
+    cfg : PegTrialConfig
+    scene : dict, optional
+        :class:`~assemblykit.sim.peg.PegConfig` fields overriding the predictor's collection
+        config (e.g. ``hole_xyz_m`` to move the hole).
+    ray_address : str, optional
+        Run the trials on a Ray cluster.
+    progress : bool
+    run_dir : path, optional
+        Default ``cfg.out/assemble-peg/<timestamp>``.
+    """
+    from assemblykit.evaluate import make_run_dir
+    from assemblykit.sim.record import run_episodes
+
+    scene_d = _scene_config(cfg.model, scene)
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
+    starts = rng.uniform(-cfg.error_mm, cfg.error_mm, size=(cfg.trials, 2))
+    limits = SafetyLimits(max_force_n=cfg.max_force_n, max_step_mm=cfg.max_step_mm).to_dict()
+    params = [
+        {
+            "scene": scene_d,
+            "model": str(cfg.model),
+            "strategies": list(cfg.strategies),
+            "trial": i,
+            "episode": _TRIAL_EPISODE_BASE + cfg.seed * 10_000 + i,
+            "start_mm": starts[i].tolist(),
+            "time_limit_s": cfg.time_limit_s,
+            "limits": limits,
+            "search_force_n": cfg.search_force_n,
+            "contact_force_n": cfg.contact_force_n,
+            "record": i < cfg.examples,
+        }
+        for i in range(cfg.trials)
+    ]
+    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, "assemble-peg")
+    run.mkdir(parents=True, exist_ok=True)
+    cfg.to_toml(run / "config.toml")
+    t0 = time.perf_counter()
+    results = run_episodes(
+        _peg_trial, params, workers=cfg.workers, ray_address=ray_address, progress=progress,
+        description="peg trials",
+    )  # fmt: skip
+    rows = [r for trial in results for r in trial]
+    flat = [
+        {k: v for k, v in r.items() if k not in ("trace", "latency_s", "safety_events")}
+        for r in rows
+    ]
+    write_csv(run / "results.csv", flat)
+    summary = summarise_trials(rows, list(cfg.strategies))
+    doc = json_safe(
+        {
+            "task": "peg",
+            "model": str(cfg.model),
+            "trials": cfg.trials,
+            "seed": cfg.seed,
+            "start_error_mm": cfg.error_mm,
+            "time_limit_s": cfg.time_limit_s,
+            "safety_limits": limits,
+            "ci_method": "Wilson score interval, 95 %",
+            "strategies": summary,
+            "wall_seconds": time.perf_counter() - t0,
+            "run_dir": str(run),
+            **_headline(summary, list(cfg.strategies)),
+        }
+    )
+    write_json(run / "metrics.json", doc)
+    events = [
+        {"strategy": r["strategy"], "trial": r["trial"], **e}
+        for r in rows
+        for e in r["safety_events"]
+    ]
+    write_json(run / "safety_events.json", json_safe(events))
+    from assemblykit.control._figures import write_trial_report
+
+    write_trial_report(run, doc, rows, cfg, scene_d)
+    return doc
+
+
+def _headline(summary: dict[str, dict[str, Any]], strategies: list[str]) -> dict[str, Any]:
+    """The top-level keys of ``--json``: each a dict strategy -> value."""
+    keys = (
+        "success_rate",
+        "success_rate_ci95",
+        "median_seconds",
+        "peak_force_max",
+        "safety_violations",
+    )
+    return {k: {s: summary[s][k] for s in strategies} for k in keys}
+
+
+# ---- BtB connector mating (seed 000 §4.6.2) ---------------------------------------------------
+
+#: Normalised elliptic radius standing for each region class (the middle of its ring; seed
+#: 000's classes are rings by distance from G, so they give the size of the correction,
+#: not its direction); "outside" is the collection's 1.5x half-tolerance.
+BTB_REGION_RADIUS = {
+    "class1": 0.22,
+    "class2": 0.575,
+    "class3": 0.825,
+    "class4": 1.1,
+    "outside": 1.5,
+}
+_DIRECTIONS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
+
+
+def btb_mating(
+    pusher: Any, predictor: Any, *, max_force_n: float = 40.0, max_pushes: int = 9
+) -> dict[str, Any]:
+    """The seed-000 mating loop: probe push, force series, region, correcting offsets, mate.
+
+    The probe push at the current position is a full push with the force capped below
+    ``max_force_n`` (the twin's push stops one sensor period before the limit). If it
+    mated, done. Otherwise the predicted region gives the size of the correction (ring
+    radius x half-tolerance per axis); the direction is not observable from ``Fz`` alone,
+    so the candidate offsets around the probe point are tried in turn (axes first, then
+    diagonals) until a push mates, ``max_pushes`` is reached, or a push exceeds the force
+    limit (a safety event: stop).
+    """
+    cfg = pusher.config
+    hx, hy = cfg.tolerance_x_mm / 2, cfg.tolerance_y_mm / 2
+    events: list[dict[str, Any]] = []
+    peak = 0.0
+    t0 = time.perf_counter()
+    push = pusher.push()
+    peak = max(peak, push.peak_force)
+    label = predictor.predict_window(push.series[None].astype(np.float32)).label
+    labels = [label]
+    if push.peak_force > max_force_n:
+        events.append({"kind": "force", "value": push.peak_force, "limit": max_force_n})
+    mated = push.mated
+    origin = pusher.offset_mm.copy()
+    r = BTB_REGION_RADIUS.get(label, 1.5)
+    for ux, uy in _DIRECTIONS:
+        if mated or events or pusher.pushes >= max_pushes:
+            break
+        target = origin - np.array([ux * r * hx, uy * r * hy]) / (np.sqrt(2) if ux and uy else 1.0)
+        pusher.move_relative(target - pusher.offset_mm)
+        push = pusher.push()
+        peak = max(peak, push.peak_force)
+        labels.append(predictor.predict_window(push.series[None].astype(np.float32)).label)
+        if push.peak_force > max_force_n:
+            events.append({"kind": "force", "value": push.peak_force, "limit": max_force_n})
+        mated = push.mated
+    return {
+        "success": bool(mated and not events),
+        "pushes": pusher.pushes,
+        "sim_seconds": pusher.sim_seconds,
+        "wall_seconds": time.perf_counter() - t0,
+        "peak_force": float(peak),
+        "safety_violations": len(events),
+        "safety_events": events,
+        "predicted": labels,
+        "final_offset_mm": pusher.offset_mm.tolist(),
+    }
+
+
+def _btb_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
+    from assemblykit.control.twin_robot import BtbTwinPusher
+    from assemblykit.sim.btb import BtbConfig
+
+    cfg = BtbConfig.from_dict(params["scene"])
+    out = []
+    for name in ("btb-mating", "btb-blind"):
+        rng = np.random.default_rng(np.random.SeedSequence([params["seed"], params["trial"], 7]))
+        pusher = BtbTwinPusher(cfg, rng, tuple(params["start_mm"]))
+        if name == "btb-mating":
+            row = btb_mating(pusher, _predictor(params["model"]), max_force_n=params["max_force_n"])
+        else:
+            push = pusher.push()
+            bad = push.peak_force > params["max_force_n"]
+            row = {
+                "success": bool(push.mated and not bad), "pushes": 1, "sim_seconds": pusher.sim_seconds,
+                "peak_force": float(push.peak_force), "safety_violations": int(bad),
+                "safety_events": [{"kind": "force", "value": push.peak_force}] if bad else [],
+                "predicted": [], "final_offset_mm": pusher.offset_mm.tolist(),
+            }  # fmt: skip
+        row.update(strategy=name, trial=params["trial"], start_mm=list(params["start_mm"]))
+        out.append(row)
+    return out
+
+
+def run_btb_trials(
+    model: str,
+    *,
+    trials: int = 200,
+    seed: int = 0,
+    max_force_n: float = 40.0,
+    scene: dict[str, Any] | None = None,
+    workers: int = 1,
+    ray_address: str | None = None,
+    out: str = "runs",
+    progress: bool = True,
+    run_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """BtB trials: the mating loop vs blind mating at the nominal position, same starts.
+
+    Start offsets are uniform in ±1.5 x the half-tolerance per axis (about 44 % of them
+    inside the tolerance rectangle, where a blind push mates).
+    """
+    from assemblykit.control._figures import plot_peak_force
+    from assemblykit.evaluate import Report, make_run_dir
+    from assemblykit.sim.btb import BtbConfig
+    from assemblykit.sim.record import run_episodes
+
+    scene_d = BtbConfig.from_dict(scene or {}).to_dict()
+    cfg = BtbConfig.from_dict(scene_d)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
+    half = np.array([cfg.tolerance_x_mm, cfg.tolerance_y_mm]) / 2
+    starts = rng.uniform(-1.5, 1.5, size=(trials, 2)) * half
+    params = [
+        {
+            "scene": scene_d,
+            "model": str(model),
+            "trial": i,
+            "seed": seed,
+            "start_mm": starts[i].tolist(),
+            "max_force_n": max_force_n,
+        }
+        for i in range(trials)
+    ]
+    run = Path(run_dir) if run_dir else make_run_dir(out, "assemble-btb")
+    t0 = time.perf_counter()
+    results = run_episodes(
+        _btb_trial,
+        params,
+        workers=workers,
+        ray_address=ray_address,
+        progress=progress,
+        description="btb trials",
+    )
+    rows = [r for trial in results for r in trial]
+    write_csv(
+        run / "results.csv", [{k: v for k, v in r.items() if k != "safety_events"} for r in rows]
+    )
+    summary = {}
+    for name in ("btb-mating", "btb-blind"):
+        mine = [r for r in rows if r["strategy"] == name]
+        ok = [r for r in mine if r["success"]]
+        summary[name] = {
+            "trials": len(mine), "successes": len(ok), "success_rate": len(ok) / len(mine),
+            "success_rate_ci95": wilson_interval(len(ok), len(mine)), "ci_method": "Wilson score",
+            "median_seconds": float(np.median([r["sim_seconds"] for r in ok])) if ok else None,
+            "median_pushes": float(np.median([r["pushes"] for r in ok])) if ok else None,
+            "peak_force_max": float(max(r["peak_force"] for r in mine)),
+            "safety_violations": int(sum(r["safety_violations"] for r in mine)),
+        }  # fmt: skip
+    doc = json_safe({
+        "task": "btb", "model": str(model), "trials": trials, "seed": seed, "max_force_n": max_force_n,
+        "ci_method": "Wilson score interval, 95 %", "strategies": summary,
+        "wall_seconds": time.perf_counter() - t0, "run_dir": str(run),
+        **_headline(summary, list(summary)),
+    })  # fmt: skip
+    write_json(run / "metrics.json", doc)
+    rep = Report(f"assemble btb: {trials} trials, seed {seed}")
+    rep.text("Mating loop (probe push -> region -> correcting offsets -> mate, force capped under "
+             f"{max_force_n:g} N) vs blind mating at the start position; same start offsets "
+             "(uniform in ±1.5 x half-tolerance). 'median seconds' is simulated push time.")  # fmt: skip
+    rep.table(["strategy", "success rate", "95% CI (Wilson)", "median sim s", "median pushes", "peak |Fz| max [N]", "safety events"],
+              [[k, v["success_rate"], v["success_rate_ci95"], v["median_seconds"], v["median_pushes"], v["peak_force_max"], v["safety_violations"]] for k, v in summary.items()])  # fmt: skip
+    rep.figure(
+        plot_peak_force(rows, list(summary), run / "peak_force.png", max_force_n),
+        "peak push force per trial",
+    )
+    rep.write(run)
+    return doc
+
+
+def train_btb_predictor(
+    ds: Any, spec: str, out: str | Path, *, seed: int = 0, device: str = "auto"
+) -> Any:
+    """Fit a classifier spec on a BtB collection (1 x 50 Fz series) and save a predictor."""
+    from assemblykit.control.predictor import Predictor
+    from assemblykit.tasks.bench import make_estimator
+
+    est = make_estimator(spec, seed=seed, device=device).fit(ds.X, ds.y)
+    pred = Predictor(est, channels=ds.channel_names, window=ds.length, kind="classifier",
+                     class_names=ds.class_names, info={"spec": spec, "task": "btb", "dataset_config": ds.meta.get("config")})  # fmt: skip
+    pred.save(out)
+    return pred

@@ -1,0 +1,56 @@
+"""``assemblykit tune``: hyper-parameter search (seed 001 §4.3) with Optuna / Ray Tune.
+
+Mount either the function (``app.command("tune")(tune)``) or the one-command sub-app
+(``app.add_typer(_tune_cli.app, name="tune")``); both give ``assemblykit tune --dataset ...``.
+"""
+
+from __future__ import annotations
+
+import typer
+
+
+def tune(
+    dataset: str = typer.Option(..., "--dataset", help="Peg dataset (.h5 from `simulate peg`)."),
+    model: str = typer.Option(
+        "dnn-regression", "--model", help="dnn-regression | dnn-classifier | cnn1d."
+    ),
+    trials: int = typer.Option(10, "--trials", help="Trials (seed 001: 10)."),
+    epochs: int = typer.Option(30, "--epochs", help="Epochs per trial (seed 001: 30)."),
+    sampler: str = typer.Option("random", "--sampler", help="random | tpe."),
+    inputs: str = typer.Option(
+        "all", "--inputs", help="all | tcp_ft | joint_torques | groups joined by '+'."
+    ),
+    window: int = typer.Option(10, "--window", help="Samples per input window (10 = 20 ms)."),
+    seed: int = typer.Option(0, "--seed"),
+    device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
+    ray_address: str = typer.Option(
+        None, "--ray-address", help="Run trials with Ray Tune + Optuna search."
+    ),
+    out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
+    json_out: bool = typer.Option(False, "--json", help="Print the result document as JSON."),
+) -> None:
+    """Search hidden layers / units / activation / learning rate; save trials and the best."""
+    from assemblykit.errors import AssemblyKitError
+    from assemblykit.tasks.tune import TuneConfig, run_tune, tune_json
+
+    try:
+        cfg = TuneConfig(
+            dataset=dataset, model=model, trials=trials, epochs=epochs, sampler=sampler,
+            inputs=inputs, window=window, seed=seed, device=device, out=out,
+        )  # fmt: skip
+        doc = run_tune(cfg, ray_address=ray_address, progress=not json_out)
+    except (AssemblyKitError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if json_out:
+        typer.echo(tune_json(doc))
+        return
+    b = doc["best"]
+    typer.echo(f"best {b['spec']}: {b['objective']} {b['value']:.4g}; test {b['test']}")
+    typer.echo(
+        f"wrote {doc['run_dir']} (predictor: assemblykit assemble peg --model {doc['run_dir']})"
+    )
+
+
+app = typer.Typer(help="Hyper-parameter search (seed 001 §4.3).", invoke_without_command=True)
+app.callback()(tune)

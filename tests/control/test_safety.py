@@ -1,0 +1,69 @@
+"""The safety layer stops and retracts on every kind of violation, and counts it."""
+
+import numpy as np
+import pytest
+from control_fakes import FakeRobot
+
+from assemblykit.control import SafeRobot, SafetyLimits
+from assemblykit.errors import ConfigError, SafetyError
+
+
+def test_step_longer_than_limit_is_refused_not_clipped():
+    robot = FakeRobot()
+    safe = SafeRobot(robot, SafetyLimits(max_step_mm=1.0))
+    with pytest.raises(SafetyError, match="max_step_mm"):
+        safe.move_relative([1.5, 0.0, 0.0])
+    assert robot.cmd[0] == 0.0  # nothing of the move was sent
+    assert robot.cmd[2] == pytest.approx(2.0 + 3.0, abs=0.03)  # retracted 3 mm up
+    assert safe.counts()["step"] == 1 and safe.stopped
+    with pytest.raises(SafetyError):
+        safe.move_relative([0.0, 0.0, 0.1])
+
+
+def test_workspace_bound():
+    safe = SafeRobot(FakeRobot(), SafetyLimits(workspace_mm=((-5, 5), (-5, 5), (-5, 10))))
+    safe.move_relative([1.0, 0, 0])
+    for _ in range(3):
+        safe.move_relative([1.0, 0, 0])
+    with pytest.raises(SafetyError, match="workspace"):
+        safe.move_relative([1.5, 0, 0])
+    assert safe.events[0].kind == "workspace" and safe.events[0].value == pytest.approx(5.5)
+
+
+def test_force_limit_checked_at_every_sample():
+    robot = FakeRobot(start_mm=(5.0, 0.0, 0.0))  # on the plate, away from the hole
+    safe = SafeRobot(robot, SafetyLimits(max_force_n=40.0))
+    safe.move_relative([0, 0, -1.9])  # 38 N: allowed
+    safe.step(0.02)
+    assert safe.peak_force == pytest.approx(38.0)
+    safe.move_relative([0, 0, -0.2])  # 42 N
+    with pytest.raises(SafetyError, match="40"):
+        safe.step(0.02)
+    ev = safe.events[0]
+    assert ev.kind == "force" and ev.value == pytest.approx(42.0) and ev.limit == 40.0
+    assert robot.wrench()[2] == 0.0  # retracted off the plate
+
+
+def test_nan_command_and_nan_reading_stop():
+    safe = SafeRobot(FakeRobot())
+    with pytest.raises(SafetyError, match="not finite"):
+        safe.move_relative([np.nan, 0, 0])
+    assert safe.counts()["non_finite"] == 1
+    safe = SafeRobot(FakeRobot(nan_wrench_after_s=0.01))
+    with pytest.raises(SafetyError, match="wrench"):
+        safe.step(0.05)
+
+
+def test_watchdog_on_stale_sensor_data():
+    safe = SafeRobot(FakeRobot(stale_after_s=0.01), SafetyLimits(max_sensor_age_s=0.02))
+    with pytest.raises(SafetyError, match="old"):
+        safe.step(0.1)
+    ev = safe.events[0]
+    assert ev.kind == "stale_sensor" and 0.02 < ev.value < 0.03
+
+
+def test_limits_validate():
+    with pytest.raises(ConfigError, match="max_force_n"):
+        SafetyLimits(max_force_n=-1)
+    with pytest.raises(ConfigError, match="workspace_mm"):
+        SafetyLimits(workspace_mm=((0, 1), (1, 0), (0, 1)))

@@ -1,0 +1,118 @@
+"""Strategies on the fake robot: they find the hole, and unsafe ones are stopped."""
+
+import numpy as np
+import pytest
+from control_fakes import FakeRobot, LinearPredictor
+
+from assemblykit.control import SafetyLimits, SearchAndInsert, SpiralSearch, StraightDescent
+from assemblykit.control._loop import run_strategy
+from assemblykit.control.strategies import AREA_CORRECTION
+from assemblykit.registry import STRATEGIES
+
+
+def test_spiral_finds_a_hole_on_a_tiny_config():
+    robot = FakeRobot(start_mm=(1.7, -1.2, 1.0))
+    res = run_strategy(robot, SpiralSearch(pitch_mm=1.0, speed_mm_s=20), time_limit_s=5.0)
+    assert res.success, res.status
+    assert robot.pose()[2] <= -2.5
+    assert np.hypot(*robot.pose()[:2]) <= 0.6
+    assert res.peak_force <= 32.0 and sum(res.safety_counts.values()) == 0
+
+
+def test_straight_descent_only_succeeds_inside_capture():
+    assert run_strategy(
+        FakeRobot(start_mm=(0.3, 0.0, 1.0)), StraightDescent(), time_limit_s=2
+    ).success
+    res = run_strategy(FakeRobot(start_mm=(3.0, 0.0, 1.0)), StraightDescent(), time_limit_s=2)
+    assert not res.success and res.status == "time_limit"
+
+
+def test_search_and_insert_with_an_exact_regressor_is_fast():
+    robot = FakeRobot(start_mm=(12.0, -9.0, 1.0))
+    strat = SearchAndInsert(LinearPredictor(robot))
+    res = run_strategy(robot, strat, time_limit_s=8.0)
+    assert res.success
+    # 15 mm at the 0.1 mm-per-cycle (5 mm/s) speed limit: 3 s of search, plus approach/insert
+    assert 3.0 < res.seconds < 4.5
+
+
+def test_nan_predictions_stop_safely_and_retract():
+    robot = FakeRobot(start_mm=(5.0, 5.0, 1.0))
+    res = run_strategy(robot, SearchAndInsert(LinearPredictor(robot, nan=True)), time_limit_s=5.0)
+    assert res.status == "safety" and not res.success
+    assert res.safety_counts["non_finite"] == 1
+    assert robot.wrench()[2] == 0.0 and robot.pose()[2] > 0  # off the plate
+
+
+class _Presser(StraightDescent):
+    """Ignores its force loop: keeps pressing down (would exceed 40 N)."""
+
+    def select_action(self, obs):
+        action = super().select_action(obs)
+        action.move_mm[2] = -0.2
+        return action
+
+
+def test_a_strategy_that_would_exceed_40n_is_stopped():
+    robot = FakeRobot(start_mm=(5.0, 0.0, 0.5))
+    res = run_strategy(robot, _Presser(), limits=SafetyLimits(max_force_n=40.0), time_limit_s=5)
+    assert res.status == "safety" and res.safety_counts["force"] == 1
+    # stopped at the first sample above 40 N: one 0.2 mm step (4 N) beyond it at most
+    assert 40.0 < res.peak_force <= 44.0
+
+
+def test_classifier_directions_point_against_the_error():
+    # error area E (peg at +x of the hole) -> move -x; N -> move -y
+    assert np.allclose(AREA_CORRECTION["E"], [-1, 0])
+    assert np.allclose(AREA_CORRECTION["N"], [0, -1], atol=1e-12)
+    assert np.allclose(AREA_CORRECTION["SW"], [np.sqrt(0.5), np.sqrt(0.5)])
+
+
+def test_strategies_are_registered():
+    assert {"search-and-insert", "spiral", "straight-descent"} <= set(STRATEGIES.list())
+    assert isinstance(STRATEGIES.create("spiral", pitch_mm=0.5), SpiralSearch)
+
+
+@pytest.mark.parametrize("bad", [{"cycle_s": 0}, {"drop_fraction": 1.5}])
+def test_bad_parameters_are_refused(bad):
+    from assemblykit.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        StraightDescent(**bad)
+
+
+class _SectorClassifier:
+    """An exact error-area 'classifier' of the fake robot (seed 001's 8 areas + center)."""
+
+    kind = "classifier"
+    window = 1
+    class_names = ("E", "NE", "N", "NW", "W", "SW", "S", "SE", "center")
+
+    def __init__(self, robot):
+        self.robot = robot
+
+    def __call__(self, history, channel_names):
+        from assemblykit.control import Prediction
+        from assemblykit.sim.peg import error_area
+
+        e = self.robot.pose()[:2] - self.robot.hole
+        k = int(error_area(e[None], 1.0)[0])
+        proba = np.eye(9)[k]
+        return Prediction("classifier", label=self.class_names[k], proba=proba)
+
+
+@pytest.mark.parametrize("kind", ["regressor", "classifier"])
+def test_search_and_hop_predicts_at_rest_and_hops_to_the_hole(kind):
+    from assemblykit.control import SearchAndHop
+
+    robot = FakeRobot(start_mm=(-14.0, 11.0, 1.0))
+    pred = LinearPredictor(robot) if kind == "regressor" else _SectorClassifier(robot)
+    strat = SearchAndHop(pred)
+    res = run_strategy(robot, strat, time_limit_s=15.0, record=True)
+    assert res.success, res.status
+    assert res.peak_force < 32.0  # never slid under load
+    # hops (0.4 mm per cycle) happen in the air; on the plate only the fine spiral slides
+    tr = res.trace
+    step = np.hypot(np.diff(tr["x"]), np.diff(tr["y"]))
+    assert strat.hops >= 1 and (step > 0.15).any()
+    assert all(tr["z"][i] > 0.2 for i in np.flatnonzero(step > 0.15))
