@@ -23,7 +23,7 @@ TINY: dict[str, dict] = {
     "gru": dict(hidden_size=4, dense_units=(4,), **_NET),
     "cnn1d": dict(filters=(4, 4, 4), dense_units=4, **_NET),
     "tcn": dict(channels=(4, 4), **_NET),
-    "inceptiontime": dict(n_ensemble=2, depth=3, filters=2, bottleneck=2, **_NET),
+    "inceptiontime": dict(n_ensemble=1, depth=3, filters=2, bottleneck=2, kernel_sizes=(5, 3, 2), **_NET),
     "lstm-fcn": dict(lstm_units=2, filters=(4, 4, 4), **_NET),
     "minirocket": dict(n_kernels=84, random_state=0),
     "random-forest": dict(n_estimators=5, random_state=0),
