@@ -24,11 +24,13 @@ def _add_subapps() -> None:
     from assemblykit.ingest._cli import app as ingest_app
     from assemblykit.sim._cli import app as simulate_app
     from assemblykit.tasks._tune_cli import tune
+    from assemblykit.teach._cli import app as teach_app
 
     app.add_typer(simulate_app, name="simulate")
     app.add_typer(ingest_app, name="ingest")
     app.add_typer(assemble_app, name="assemble")
     app.command("tune")(tune)
+    app.add_typer(teach_app, name="teach")
 
 
 _add_subapps()
