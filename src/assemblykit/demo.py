@@ -170,6 +170,64 @@ def _twin(root: Path, rep: Report) -> None:
     rep.figure(fig, "wrist force/torque around contact, per error area")
 
 
+@stage("teach")
+def _teach(root: Path, rep: Report) -> None:
+    from assemblykit.teach.demonstrations import TeachConfig, record_demonstrations
+    from assemblykit.teach.protocol import TeachBenchConfig, run_teach_bench
+    from assemblykit.teach.replay import replay_report
+
+    demos = root / "data" / "teach"
+    files = record_demonstrations(TeachConfig(n_per_class=15), demos, progress=False)
+    doc = run_teach_bench(
+        TeachBenchConfig(
+            data=str(demos),
+            models=["random-forest", "minirocket", "knn-dtw:window=0.1"],
+            seeds=3,
+            quick=True,
+            out=str(root / "runs"),
+        )
+    )
+    rep.heading("Teaching (seed 004): 45 simulated demonstrations, seed vs group-aware protocol")
+    rep.text(
+        "Seed protocol: augment x5, then split 67/20/13 (copies of one demonstration can land "
+        "on both sides). Group-aware: split demonstrations first, augment the training side "
+        "only. BiLSTM-attention and the other networks run with `assemblykit teach bench` "
+        "(slow on a CPU)."
+    )
+    rep.table(
+        ["model", "seed protocol acc", "95% CI", "group-aware acc", "95% CI", "retained"],
+        [
+            [
+                r["spec"],
+                r["seed_protocol_accuracy"],
+                r["seed_protocol_ci95"],
+                r["group_aware_accuracy"],
+                r["group_aware_ci95"],
+                r["retained"],
+            ]
+            for r in doc["survival"]
+        ],
+    )
+    rep.text(f"teach report: {doc['run_dir']}/report.html")
+    csv = next(f for f in map(Path, files) if f.suffix == ".csv" and not f.stem.endswith("_raw"))
+    res = replay_report(csv, payload_kg=0.5)
+    rep.table(
+        ["replay mode", "RMSE mm (no payload)", "IAE mm s", "RMSE mm (0.5 kg)", "IAE mm s"],
+        [
+            [
+                m,
+                res[m]["no_payload"]["rmse_mm"],
+                res[m]["no_payload"]["iae"],
+                res[m]["payload"]["rmse_mm"],
+                res[m]["payload"]["iae"],
+            ]
+            for m in res
+            if isinstance(res[m], dict)
+        ],
+        caption=f"replay of {csv.name} on the twin arm",
+    )
+
+
 def _btb_traces(ds, path: Path) -> Path:
     import numpy as np
 
