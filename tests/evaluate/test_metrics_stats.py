@@ -49,6 +49,7 @@ def test_mean_ci_is_student_t():
     half = stats.t.ppf(0.975, 3) * np.std(v, ddof=1) / 2
     assert m == pytest.approx(np.mean(v)) and hi - m == pytest.approx(half)
     assert mean_ci([0.5]) == (0.5, None)
+    assert mean_ci([1.0, 1.0, 0.7], bounds=(0.0, 1.0))[1][1] == 1.0
     assert mean_ci([0.7, 0.7, 0.7])[1] == pytest.approx([0.7, 0.7])
 
 

@@ -14,10 +14,16 @@ from scipy import stats
 WILCOXON_MIN_PAIRS = 6
 
 
-def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, list[float] | None]:
+def mean_ci(
+    values: Sequence[float],
+    confidence: float = 0.95,
+    bounds: tuple[float, float] | None = None,
+) -> tuple[float, list[float] | None]:
     """Mean and Student-t confidence interval ``[low, high]`` of ``values``.
 
     With fewer than two values there is no spread estimate and the interval is ``None``.
+    ``bounds`` clips the interval to the range the quantity can take (e.g. ``(0, 1)`` for
+    an accuracy), since the t-interval knows nothing of it.
     """
     v = np.asarray([x for x in values if x is not None and not math.isnan(x)], dtype=float)
     if v.size == 0:
@@ -26,7 +32,10 @@ def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float, l
     if v.size < 2:
         return m, None
     half = float(stats.t.ppf(0.5 + confidence / 2, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
-    return m, [m - half, m + half]
+    lo, hi = m - half, m + half
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return m, [lo, hi]
 
 
 def paired_test(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:

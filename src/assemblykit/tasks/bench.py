@@ -40,6 +40,8 @@ _SCORES = (
     "fit_seconds",
     "predict_seconds",
 )
+# Scores that live in [0, 1]: their confidence intervals are clipped to it.
+_UNIT_INTERVAL = ("test_accuracy", "train_accuracy", "mean_class_accuracy", "macro_f1")
 
 
 @dataclasses.dataclass
@@ -195,7 +197,8 @@ def summarise(rows: list[dict[str, Any]], specs: list[str], n_classes: int) -> l
         entry: dict[str, Any] = {"spec": spec, "n_seeds": len(mine)}
         for key in _SCORES:
             vals = [r[key] for r in mine if r[key] is not None]
-            m, ci = mean_ci(vals) if vals else (None, None)
+            bounds = (0.0, 1.0) if key in _UNIT_INTERVAL else None
+            m, ci = mean_ci(vals, bounds=bounds) if vals else (None, None)
             entry[key] = m
             entry[f"{key}_ci95"] = ci
             entry[f"{key}_per_seed"] = vals

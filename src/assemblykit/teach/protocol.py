@@ -258,8 +258,8 @@ def survival(rows: list[dict[str, Any]], specs: list[str]) -> list[dict[str, Any
         seeds = sorted(set(acc["seed"]) & set(acc["group"]))
         a = [acc["seed"][s] for s in seeds]
         b = [acc["group"][s] for s in seeds]
-        ma, cia = mean_ci(a)
-        mb, cib = mean_ci(b)
+        ma, cia = mean_ci(a, bounds=(0.0, 1.0))
+        mb, cib = mean_ci(b, bounds=(0.0, 1.0))
         out.append(
             {
                 "spec": spec,
