@@ -62,6 +62,26 @@ def _class_figures(ds, out: Path) -> list[Path]:
     return paths
 
 
+def _resolve_config(cls, quick: bool, config: Path | None, seed: int | None):
+    """The scene config: quick or default values, then the TOML file, then --seed."""
+    import tomllib
+
+    from assemblykit.errors import ConfigError
+
+    d: dict = cls.quick().to_dict() if quick else {}
+    if config is not None:
+        try:
+            d.update(tomllib.loads(config.read_text()))
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise typer.BadParameter(f"{config}: {exc}") from None
+    if seed is not None:
+        d["seed"] = seed
+    try:
+        return cls.from_dict(d)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc)) from None
+
+
 @app.command("btb")
 def btb(
     out: Path = typer.Option(..., "--out", help="HDF5 dataset to write (resumable)."),
@@ -77,23 +97,9 @@ def btb(
     """Board-to-board connector mating (seed 000): Fz series over the tolerance grid."""
     import time
 
-    from assemblykit.errors import ConfigError
     from assemblykit.sim.btb import BtbConfig, episode_params, simulate_btb
 
-    d: dict = BtbConfig.quick().to_dict() if quick else {}
-    if config is not None:
-        import tomllib
-
-        try:
-            d.update(tomllib.loads(config.read_text()))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise typer.BadParameter(f"{config}: {exc}") from None
-    if seed is not None:
-        d["seed"] = seed
-    try:
-        cfg = BtbConfig.from_dict(d)
-    except ConfigError as exc:
-        raise typer.BadParameter(str(exc)) from None
+    cfg = _resolve_config(BtbConfig, quick, config, seed)
     n = len(episode_params(cfg)[0])
     typer.echo(f"btb: {n} pushes, {cfg.episode_duration_s * 1e3:.0f} ms simulated each -> {out}")
     before = _samples_already_recorded(out)
@@ -126,23 +132,9 @@ def peg(
 ) -> None:
     """Peg-in-hole on a 7-DoF arm (seed 001 §4.2): 121 error positions, F/T + joint torques."""
     from assemblykit.data import load_dataset
-    from assemblykit.errors import ConfigError
     from assemblykit.sim.peg import PegConfig, plot_peg_traces, simulate_peg, traces_path
 
-    d: dict = PegConfig.quick().to_dict() if quick else {}
-    if config is not None:
-        import tomllib
-
-        try:
-            d.update(tomllib.loads(config.read_text()))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise typer.BadParameter(f"{config}: {exc}") from None
-    if seed is not None:
-        d["seed"] = seed
-    try:
-        cfg = PegConfig.from_dict(d)
-    except ConfigError as exc:
-        raise typer.BadParameter(str(exc)) from None
+    cfg = _resolve_config(PegConfig, quick, config, seed)
     n = len(cfg.grid()) * cfg.repeats
     typer.echo(f"peg: {n} episodes, physics step {cfg.timestep * 1e3:g} ms -> {out}")
     ds = simulate_peg(
