@@ -70,10 +70,11 @@ def datasets(
         "n_classes",
     ]
     for c in cols:
-        table.add_column(c)
+        table.add_column(c, no_wrap=True)
     for it in items:
-        table.add_row(*[str(it.get(c, "")) for c in cols])
-    Console().print(table)
+        table.add_row(*["" if it.get(c) is None else str(it.get(c)) for c in cols])
+    # never squeeze names to fit a narrow or absent terminal: a listing is read in full
+    Console(width=max(Console().width, 130)).print(table)
 
 
 @app.command()
