@@ -21,7 +21,6 @@ ran.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from pathlib import Path
 from typing import Any, ClassVar
@@ -33,6 +32,7 @@ from assemblykit.config import Config
 from assemblykit.control._loop import run_strategy
 from assemblykit.control.safety import SAFETY_KINDS, SafetyLimits
 from assemblykit.errors import ConfigError
+from assemblykit.evaluate._stats import wilson_interval
 
 __all__ = [
     "PegTrialConfig",
@@ -45,20 +45,6 @@ LEARNED = "search-and-insert"
 # Trial randomisation draws live far from the collection's episode indices (0, 1, ...), so
 # a trial never replays a training episode's friction, errors and sensor noise.
 _TRIAL_EPISODE_BASE = 1_000_000
-
-
-def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> list[float] | None:
-    """Wilson score interval ``[low, high]`` of a proportion ``successes / n``."""
-    from scipy import stats
-
-    if n <= 0:
-        return None
-    z = float(stats.norm.ppf(0.5 + confidence / 2))
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return [max(0.0, centre - half), min(1.0, centre + half)]
 
 
 @dataclasses.dataclass

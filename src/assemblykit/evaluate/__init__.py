@@ -6,7 +6,7 @@ from assemblykit.evaluate._metrics import (
     regression_metrics,
 )
 from assemblykit.evaluate._report import Report, make_run_dir, markdown_table
-from assemblykit.evaluate._stats import mean_ci, paired_test
+from assemblykit.evaluate._stats import mean_ci, paired_test, wilson_interval
 
 __all__ = [
     "Report",
@@ -17,4 +17,5 @@ __all__ = [
     "mean_ci",
     "paired_test",
     "regression_metrics",
+    "wilson_interval",
 ]

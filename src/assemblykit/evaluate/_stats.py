@@ -66,3 +66,15 @@ def paired_test(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
         res = stats.ttest_rel(a, b)
         out.update(test="paired-t", statistic=float(res.statistic), p_value=float(res.pvalue))
     return out
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> list[float] | None:
+    """Wilson score interval ``[low, high]`` of a proportion ``successes / n``."""
+    if n <= 0:
+        return None
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return [max(0.0, centre - half), min(1.0, centre + half)]
