@@ -62,7 +62,7 @@ class PegTrialConfig(Config):
         default_factory=lambda: ["search-and-hop", LEARNED, "spiral", "straight-descent"]
     )
     contact_force_n: float = 30.0
-    search_force_n: float = 20.0
+    search_force_n: float = 30.0
     max_force_n: float = 40.0
     max_step_mm: float = 2.0
     examples: int = 3

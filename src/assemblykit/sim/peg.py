@@ -216,8 +216,15 @@ class PegConfig:
         Nominal top centre of the hole in the robot base frame [m].
     friction : (low, high), default (0.15, 0.35)
         Coulomb friction coefficient range.
-    contact_timeconst : (low, high), default (0.002, 0.004)
-        MuJoCo contact ``solref`` time constant range [s] (contact stiffness).
+    contact_timeconst : (low, high), default (0.01, 0.02)
+        MuJoCo contact ``solref`` time constant range [s] (contact stiffness) of each
+        contact. The tip face touches with ``face_grid**2`` contacts in parallel, and
+        MuJoCo's contacts on one body add their stiffness, so the face as a whole responds
+        ``face_grid`` times faster than one contact: at 0.002–0.004 s (0.4–0.8 ms for the
+        face, under the 1 ms step) a peg pressed at 30 N and slid over the plate bounced in
+        a period-3 limit cycle between 21 and 36 N, and lost contact for single steps
+        (see ``tests/sim/test_peg_sliding.py``). At 0.01–0.02 s the sliding
+        force stays within a few newtons of the set point and the tip sinks ~0.02 mm.
     hole_pos_std_mm, grasp_offset_std_mm : float, default 0.2, 0.2
         Per-axis std of the hole position error and the peg's offset in the gripper.
     center_radius_mm : float, default 2
@@ -260,7 +267,7 @@ class PegConfig:
     face_grid: int = 5
     hole_xyz_m: tuple[float, float, float] = (0.55, 0.0, 0.20)
     friction: tuple[float, float] = (0.15, 0.35)
-    contact_timeconst: tuple[float, float] = (0.002, 0.004)
+    contact_timeconst: tuple[float, float] = (0.01, 0.02)
     hole_pos_std_mm: float = 0.2
     grasp_offset_std_mm: float = 0.2
     center_radius_mm: float = 2.0
