@@ -120,6 +120,12 @@ def bench(
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the result document as JSON."),
     config: str = typer.Option(None, "--config", help="TOML BenchConfig; flags given override it."),
+    protocol: str = typer.Option(
+        "standard", "--protocol", help="standard | peg-ablation | peg-generalisation (seed 001)."
+    ),
+    moved: list[str] = typer.Option(
+        None, "--moved", help="peg-generalisation: a collection with the hole moved (repeatable)."
+    ),
 ) -> None:
     """Fit and score models on one dataset over repeated seeds; write a run directory."""
     from assemblykit.errors import AssemblyKitError
@@ -141,12 +147,21 @@ def bench(
                 device=device,
                 znormalise=znormalise,
                 out=out,
+                protocol=protocol,
+                moved=list(moved or []),
             )
         doc = run_bench(cfg, progress=not json_out)
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
     if json_out:
         typer.echo(bench_json(doc))
+    elif "rows" in doc:  # a peg protocol
+        from assemblykit.evaluate._report import fmt
+
+        for r in doc["rows"]:
+            m = r["metric"]
+            typer.echo(f"{r['label']:70s} {m} {fmt(r[m])} CI {fmt(r[m + '_ci95'])}")
+        typer.echo(f"run directory: {doc['run_dir']}")
     else:
         from assemblykit.evaluate._report import fmt
 

@@ -116,3 +116,26 @@ def test_search_and_hop_predicts_at_rest_and_hops_to_the_hole(kind):
     step = np.hypot(np.diff(tr["x"]), np.diff(tr["y"]))
     assert strat.hops >= 1 and (step > 0.15).any()
     assert all(tr["z"][i] > 0.2 for i in np.flatnonzero(step > 0.15))
+
+
+class _WayOff:
+    """A regressor that always says the peg is 100 mm at -x of the hole (move +x)."""
+
+    window = 10
+    kind = "regressor"
+
+    def __call__(self, history, channel_names):
+        from assemblykit.control import Prediction
+
+        return Prediction("regressor", error_mm=np.array([-100.0, 0.0]))
+
+
+@pytest.mark.parametrize("cls", ["SearchAndInsert", "SearchAndHop"])
+def test_a_wrong_model_keeps_the_search_inside_its_region(cls):
+    import assemblykit.control as C
+
+    robot = FakeRobot(start_mm=(20.0, 3.0, 1.0))
+    strat = getattr(C, cls)(_WayOff(), search_region_mm=25.0)
+    res = run_strategy(robot, strat, limits=SafetyLimits(), time_limit_s=4.0, record=True)
+    assert res.status == "time_limit" and sum(res.safety_counts.values()) == 0
+    assert max(res.trace["x"]) == pytest.approx(25.0, abs=1e-6)

@@ -1,6 +1,7 @@
 """Seed 001 learning on a tiny twin collection: inputs, windows, MAE, moved hole, loop."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,6 +88,40 @@ def test_moving_the_hole_breaks_a_joint_torque_model(peg_ds, tmp_path):
     assert same["mae_mm"] < 4.0
     # the model learned where the arm is, not where the peg is relative to the hole
     assert far["mae_mm"] > same["mae_mm"] + 5.0
+
+
+def test_bench_peg_ablation_reports_every_input_set_with_ci(peg_ds, tmp_path):
+    from typer.testing import CliRunner
+
+    from assemblykit.cli import app
+
+    path = tmp_path / "tiny.h5"
+    peg_ds.save(path)
+    spec = "dnn-regression:hidden_units=32,lr=0.01,max_epochs=15,batch_size=64"
+    res = CliRunner().invoke(app, [
+        "bench", "--dataset", str(path), "--protocol", "peg-ablation", "--model", spec,
+        "--seeds", "2", "--device", "cpu", "--out", str(tmp_path / "runs"), "--json",
+    ])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    rows = {r["inputs"]: r for r in doc["rows"]}
+    assert set(rows) == {"all", "tcp_ft", "joint_torques"}
+    for r in rows.values():
+        assert r["metric"] == "mae_mm" and len(r["mae_mm_per_seed"]) == 2
+        lo, hi = r["mae_mm_ci95"]
+        assert 0.0 <= lo <= r["mae_mm"] <= hi
+    written = {p.name for p in Path(doc["run_dir"]).iterdir()}
+    assert {"report.md", "results.csv", "metrics.json", "mae_mm_ci.png"} <= written
+
+
+def test_bench_peg_generalisation_needs_a_moved_collection(tmp_path):
+    from assemblykit.errors import ConfigError as CE
+    from assemblykit.tasks.bench import BenchConfig
+
+    with pytest.raises(CE, match="moved"):
+        BenchConfig(dataset="x.h5", models=["dnn-regression"], moved=["m.h5"])
+    with pytest.raises(CE, match="protocol must be one of"):
+        BenchConfig(dataset="x.h5", models=["dnn-regression"], protocol="nope")
 
 
 # ---- the seed-001 dense networks against scikit-learn's estimator checks ----------------------

@@ -141,9 +141,8 @@ class ForceSearch:
     drop_fraction : float, default 0.5
         ``Fz`` below this fraction of ``contact_force_n`` during the search = hole found.
     search_force_n : float, optional
-        Force held while moving in the search (default ``contact_force_n``). On the twin,
-        sliding a pressed peg makes stick-slip force spikes of +10..15 N, so the trials use
-        a lower value to stay under a 40 N limit (see :mod:`assemblykit.control.trials`).
+        Force held while moving in the search (default ``contact_force_n``, seed 001's
+        30 N); lower it for parts that must not be loaded that hard while sliding.
     approach_slow_n, approach_slow_mm_s : float, default 2, 2.5
         Below the contact force, once ``Fz`` exceeds ``approach_slow_n``, descend at the
         slower speed (the force then rises 1 N per 20 ms cycle, not 2 N).
@@ -155,6 +154,11 @@ class ForceSearch:
         Largest z correction per cycle in the search.
     cycle_s : float, default 0.02
         Control cycle (seed 001: 20 ms).
+    search_region_mm : float, default 25
+        Half width of the square around the nominal hole (task frame origin) that the
+        strategy searches: a move whose target lies outside is shortened to the region's
+        edge. The hole lies within the part's placement tolerance, so a model that points
+        further away is wrong; the safety layer's workspace limit stays the last line.
     """
 
     name = "force-search"
@@ -175,9 +179,10 @@ class ForceSearch:
         force_gain_mm_per_n: float = 0.02,
         max_dz_mm: float = 0.1,
         cycle_s: float = 0.02,
+        search_region_mm: float = 25.0,
     ):
         _positive(
-            type(self).__name__, contact_force_n=contact_force_n,
+            type(self).__name__, contact_force_n=contact_force_n, search_region_mm=search_region_mm,
             descent_speed_mm_s=descent_speed_mm_s, insert_speed_mm_s=insert_speed_mm_s,
             target_depth_mm=target_depth_mm, drop_depth_mm=drop_depth_mm, force_gain_mm_per_n=force_gain_mm_per_n,
             max_dz_mm=max_dz_mm, cycle_s=cycle_s,
@@ -207,6 +212,7 @@ class ForceSearch:
         self.force_gain_mm_per_n = float(force_gain_mm_per_n)
         self.max_dz_mm = float(max_dz_mm)
         self.cycle_s = float(cycle_s)
+        self.search_region_mm = float(search_region_mm)
         self.reset()
 
     def reset(self) -> None:
@@ -226,6 +232,17 @@ class ForceSearch:
 
     def select_action(self, obs: dict[str, Any]) -> Action:
         """The move for this cycle from the observation (see the module docstring)."""
+        action = self._action(obs)
+        # keep the XY target inside the search region (NaN passes on to the safety layer)
+        xy = np.asarray(obs["pose"][:2], dtype=float)
+        r = self.search_region_mm
+        move = action.move_mm
+        target = np.clip(xy + move[:2], -r, r)
+        inside = np.abs(xy) <= r  # already outside (a start error): only moves back count
+        move[:2] = np.where(inside | (np.abs(target) < np.abs(xy)), target - xy, move[:2])
+        return action
+
+    def _action(self, obs: dict[str, Any]) -> Action:
         z = float(obs["pose"][2])
         fz = float(obs["wrench"][2])
         if z <= -self.target_depth_mm:
@@ -448,14 +465,12 @@ class SearchAndHop(SearchAndInsert):
         self.last_dir: np.ndarray | None = None
         self.hops = 0
 
-    def select_action(self, obs: dict[str, Any]) -> Action:
+    def _action(self, obs: dict[str, Any]) -> Action:
         if self.cmd_z is None:
             self.cmd_z = float(obs["pose"][2])
         action = self._hop_action(obs) if self.phase == "search" else None
         if action is None:
-            action = (
-                super().select_action(obs) if self.phase != "search" else super().select_action(obs)
-            )
+            action = super()._action(obs)
         self.cmd_z += float(action.move_mm[2])
         return action
 

@@ -28,9 +28,19 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def plot_accuracy_ci(
-    rows: Sequence[dict[str, Any]], path: str | Path, metric: str = "test_accuracy", title: str = ""
+    rows: Sequence[dict[str, Any]],
+    path: str | Path,
+    metric: str = "test_accuracy",
+    title: str = "",
+    *,
+    xlim: tuple[float, float] | None = (0.0, 1.0),
+    label_key: str = "spec",
 ) -> Path:
-    """Horizontal bars: mean ``metric`` per model with its 95% CI; per-seed values as dots."""
+    """Horizontal bars: mean ``metric`` per row with its 95% CI; per-seed values as dots.
+
+    ``xlim`` None scales the axis to the data (for errors in mm); ``label_key`` names the
+    row field that labels each bar.
+    """
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 0.45 * len(rows) + 1.4))
     y = np.arange(len(rows))
@@ -43,10 +53,11 @@ def plot_accuracy_ci(
     for i, r in enumerate(rows):
         vals = r.get(f"{metric}_per_seed") or []
         ax.plot(vals, [i] * len(vals), "k.", ms=4)
-    ax.set_yticks(y, [r["spec"] for r in rows])
+    ax.set_yticks(y, [r[label_key] for r in rows])
     ax.invert_yaxis()
     ax.set_xlabel(f"{metric.replace('_', ' ')} (mean, 95% CI; dots = seeds)")
-    ax.set_xlim(0, 1.0)
+    if xlim is not None:
+        ax.set_xlim(*xlim)
     ax.grid(axis="x", alpha=0.3)
     ax.set_title(title)
     return _save(fig, path)

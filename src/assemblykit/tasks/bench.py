@@ -6,6 +6,10 @@ interrupted run keeps what it finished). Over seeds every score gets its mean an
 Student-t interval; every pair of models gets a paired test on their per-seed test
 accuracies (:func:`assemblykit.evaluate.paired_test`).
 
+Protocols: ``standard`` (below) or the peg protocols of seed 001 (``peg-ablation``,
+``peg-generalisation``; :func:`assemblykit.tasks.peg.run_peg_bench`), which score
+regressors by MAE and classifiers by accuracy on windows of the peg collection.
+
 Splits: ``archive`` uses the dataset's official train/test split for every seed (only the
 model's randomness changes); ``stratified`` draws one stratified split per seed;
 ``group`` draws one group-aware split per seed (samples sharing ``Dataset.groups`` never
@@ -61,10 +65,20 @@ class BenchConfig(Config):
     length_policy: str = "pad"
     out: str = "runs"
     figures: bool = True
+    protocol: str = "standard"
+    moved: list[str] = dataclasses.field(default_factory=list)
 
     def __post_init__(self) -> None:
+        from assemblykit.tasks.peg import PEG_PROTOCOLS
+
         if not self.models:
             raise ConfigError("bench needs at least one --model")
+        if self.protocol not in ("standard", *PEG_PROTOCOLS):
+            raise ConfigError(
+                f"protocol must be one of {('standard', *PEG_PROTOCOLS)}, got {self.protocol!r}"
+            )
+        if self.moved and self.protocol != "peg-generalisation":
+            raise ConfigError("--moved datasets are used by --protocol peg-generalisation only")
         for spec in self.models:
             parse_spec(spec)
         if self.split not in SPLITS:
@@ -231,6 +245,10 @@ def run_bench(
     ``metrics.json`` in the run directory (whose path is under the ``run_dir`` key)."""
     from assemblykit.evaluate import make_run_dir
 
+    if cfg.protocol != "standard":
+        from assemblykit.tasks.peg import run_peg_bench
+
+        return run_peg_bench(cfg, progress=progress, run_dir=run_dir)
     ds = _load(cfg)
     if ds.y is None:
         raise DataError(f"dataset {cfg.dataset!r} has no class labels; bench compares classifiers")

@@ -32,9 +32,11 @@ from assemblykit.control.predictor import INPUT_SETS, Predictor, channel_index, 
 from assemblykit.errors import DataError
 
 __all__ = [
+    "PEG_PROTOCOLS",
     "generalisation",
     "input_ablation",
     "peg_windows",
+    "run_peg_bench",
     "split_positions",
     "train_predictor",
 ]
@@ -309,3 +311,126 @@ def generalisation(
                     }
                 )
     return rows
+
+
+# ---- bench protocols over repeated seeds -----------------------------------------------------
+
+PEG_PROTOCOLS = ("peg-ablation", "peg-generalisation")
+
+
+def _metric(kind: str) -> str:
+    return "mae_mm" if kind == "regressor" else "accuracy"
+
+
+def run_peg_bench(cfg: Any, *, progress: bool = True, run_dir: str | Path | None = None) -> dict:
+    """``bench --protocol peg-ablation | peg-generalisation`` over ``cfg.seeds`` seeds.
+
+    Each seed draws its own 60/20/20 split by grid position (and its own windows and
+    initialisation); each (model, input set[, protocol]) row gets the mean and 95 %
+    Student-t interval of its score over seeds: test MAE [mm] for regressors, accuracy
+    for classifiers. ``peg-generalisation`` needs ``cfg.moved``: collections with the hole
+    moved (``simulate peg --config`` with another ``hole_xyz_m``).
+    """
+    from assemblykit._io import json_safe, write_csv, write_json
+    from assemblykit.data import load
+    from assemblykit.evaluate import Report, make_run_dir, mean_ci
+    from assemblykit.evaluate._plots import plot_accuracy_ci
+
+    ds = load(cfg.dataset)
+    for name in ("tau_ext1", "Fz"):
+        if name not in ds.channel_names:
+            raise DataError(
+                f"{cfg.dataset}: not a peg collection (no {name!r} channel); "
+                "the peg protocols need `assemblykit simulate peg` data"
+            )
+    moved: dict[str, Any] = {}
+    if cfg.protocol == "peg-generalisation":
+        if not cfg.moved:
+            raise DataError("--protocol peg-generalisation needs at least one --moved dataset")
+        for path in cfg.moved:
+            mds = load(path)
+            hole = (mds.meta.get("config") or {}).get("hole_xyz_m")
+            moved[f"{Path(path).stem} (hole {hole})" if hole else Path(path).stem] = mds
+    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, cfg.protocol)
+    run.mkdir(parents=True, exist_ok=True)
+    cfg.to_toml(run / "config.toml")
+    rows: list[dict[str, Any]] = []
+    for seed in range(cfg.seeds):
+        if progress:
+            print(f"{cfg.protocol}: seed {seed + 1}/{cfg.seeds}", flush=True)
+        if cfg.protocol == "peg-ablation":
+            got = input_ablation(ds, cfg.models, seed=seed, quick=cfg.quick, device=cfg.device)
+            for r in got:
+                r["protocol"] = "held-out positions"
+        else:
+            got = generalisation(
+                ds, moved, cfg.models, seed=seed, quick=cfg.quick, device=cfg.device
+            )
+        for r in got:
+            r["seed"] = seed
+            r.pop("mae_per_axis_mm", None)
+        rows += got
+        write_csv(run / "results.csv", rows)
+    table: list[dict[str, Any]] = []
+    keys = list(dict.fromkeys((r["spec"], r["inputs"], r["protocol"]) for r in rows))
+    for spec, inputs, protocol in keys:
+        mine = [
+            r for r in rows if (r["spec"], r["inputs"], r["protocol"]) == (spec, inputs, protocol)
+        ]
+        metric = _metric(_kind(spec))
+        vals = [r[metric] for r in mine]
+        m, ci = mean_ci(vals, bounds=(0.0, 1.0) if metric == "accuracy" else (0.0, np.inf))
+        table.append(
+            {
+                "spec": spec,
+                "inputs": inputs,
+                "protocol": protocol,
+                "metric": metric,
+                metric: m,
+                f"{metric}_ci95": ci,
+                f"{metric}_per_seed": vals,
+                "label": f"{spec} | {inputs} | {protocol}",
+            }
+        )
+    doc = json_safe(
+        {
+            "dataset": cfg.dataset,
+            "protocol": cfg.protocol,
+            "moved": list(cfg.moved),
+            "seeds": cfg.seeds,
+            "quick": cfg.quick,
+            "split": "60/20/20 by grid position, one draw per seed (train + validation fit)",
+            "rows": table,
+            "run_dir": str(run),
+        }
+    )
+    write_json(run / "metrics.json", doc)
+    title = {
+        "peg-ablation": "Input ablation (seed 001 §4.3): test scores on held-out grid positions",
+        "peg-generalisation": "Generalisation: hole at the training place vs moved",
+    }[cfg.protocol]
+    rep = Report(
+        f"{cfg.protocol}: {cfg.dataset} ({cfg.seeds} seeds{', quick' if cfg.quick else ''})"
+    )
+    rep.text(
+        f"{len(ds)} episodes; windows of 10 samples (20 ms) of the selected inputs; "
+        "mean and 95 % Student-t CI over seeds; a seed redraws the split, the windows and "
+        "the initialisation."
+    )
+    rep.heading(title)
+    for metric, unit in (("mae_mm", "test MAE [mm]"), ("accuracy", "test accuracy")):
+        part = [t for t in table if t["metric"] == metric]
+        if not part:
+            continue
+        rep.table(
+            ["model", "inputs", "protocol", unit, "95% CI", "per seed"],
+            [[t["spec"], t["inputs"], t["protocol"], t[metric], t[f"{metric}_ci95"],
+              ", ".join(f"{v:.3g}" for v in t[f"{metric}_per_seed"])] for t in part],
+        )  # fmt: skip
+        fig = plot_accuracy_ci(
+            part, run / f"{metric}_ci.png", metric=metric, title=title,
+            xlim=(0.0, 1.0) if metric == "accuracy" else None, label_key="label",
+        )  # fmt: skip
+        rep.figure(fig, f"{unit}, mean and 95% CI over seeds")
+    rep.write(run)
+    return doc
