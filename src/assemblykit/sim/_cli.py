@@ -150,3 +150,39 @@ def peg(
     )
     typer.echo(f"peg: class counts {ds.describe().get('class_counts')}; config {cfg_path}")
     typer.echo(f"peg: traces {traces_path(out)}; figure {fig}")
+
+
+@app.command("mpcc")
+def mpcc(
+    out: Path = typer.Option(
+        ..., "--out", help="HDF5 dataset of image pairs to write (resumable)."
+    ),
+    quick: bool = typer.Option(
+        False, "--quick", help="Small run: 4 episodes x 5 deviation pairs at 96 x 96."
+    ),
+    workers: int = typer.Option(1, "--workers", min=1, help="Rendering processes."),
+    ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML file with MpccConfig fields."),
+    progress: bool = typer.Option(True, "--progress/--no-progress"),
+) -> None:
+    """Multi-pin circular connector (seed 003 §4.3.1): reference / deviation image pairs."""
+    from assemblykit.sim.mpcc import MpccConfig, plot_mpcc_samples, simulate_mpcc
+
+    cfg = _resolve_config(MpccConfig, quick, config, seed)
+    typer.echo(
+        f"mpcc: {cfg.n_samples} samples ({cfg.n_episodes} episodes x {cfg.samples_per_episode}), "
+        f"{cfg.connector} connector, {cfg.height}x{cfg.width} images -> {out}"
+    )
+    ds = simulate_mpcc(
+        cfg, out, workers=workers, ray_address=ray_address, progress=progress, verbose=False
+    )
+    cfg_path = _write_config(cfg.to_dict(), out)
+    fig = plot_mpcc_samples(ds, out.with_suffix(".png"))
+    m = ds.meta
+    typer.echo(
+        f"mpcc: {len(ds)} samples, images {tuple(ds.images.shape[1:])} in {m['wall_seconds']:.1f} s "
+        f"wall; {m['frames_per_second']:.1f} frames/s ({m['frames_rendered']} rendered now, "
+        f"{workers} worker(s))"
+    )
+    typer.echo(f"mpcc: config {cfg_path}; figure {fig}")
