@@ -170,6 +170,71 @@ def _twin(root: Path, rep: Report) -> None:
     rep.figure(fig, "wrist force/torque around contact, per error area")
 
 
+@stage("peg")
+def _peg(root: Path, rep: Report) -> None:
+    import numpy as np
+
+    from assemblykit.control.trials import PegTrialConfig, run_peg_trials
+    from assemblykit.data import load_dataset
+    from assemblykit.sim.peg import PegConfig, simulate_peg
+    from assemblykit.tasks.bench import BenchConfig, run_bench
+    from assemblykit.tasks.peg import split_positions, train_predictor
+
+    data = root / "data"
+    # the seed's 11 x 11 grid (4 mm steps), with the quick protocol's faster descent and hold
+    simulate_peg(PegConfig.quick(grid_step_mm=4.0), data / "peg_grid.h5", workers=2, verbose=False)
+    ds = load_dataset(data / "peg_grid.h5")
+    rep.heading("Peg-in-hole (seed 001): models, input ablation and the closed loop (quick)")
+    doc = run_bench(
+        BenchConfig(
+            dataset=str(data / "peg_grid.h5"), models=["dnn-regression"],
+            protocol="peg-ablation", seeds=3, quick=True, out=str(root / "runs"),
+        ),
+        progress=False,
+    )  # fmt: skip
+    rep.text(
+        f"{len(ds)} error positions (±20 mm, 4 mm grid). Input ablation (seed 001 §4.3) on "
+        "held-out positions, 3 seeds, quick training: test MAE [mm] of the error-vector "
+        "regressor (the 9-area classifier and tuning run with `assemblykit bench "
+        "--protocol peg-ablation` / `assemblykit tune`; slower on a CPU)."
+    )
+    rep.table(
+        ["model", "inputs", "score", "mean", "95% CI"],
+        [[r["spec"], r["inputs"], r["metric"], r[r["metric"]], r[r["metric"] + "_ci95"]]
+         for r in doc["rows"]],
+    )  # fmt: skip
+    rep.text(f"ablation report: {doc['run_dir']}/report.html")
+    tr, va, _ = split_positions(ds, random_state=0)
+    pred_dir = root / "runs" / "peg-predictor"
+    train_predictor(
+        ds, "dnn-regression", pred_dir, inputs="joint_torques", quick=True, seed=0,
+        train_idx=np.concatenate([tr, va]),
+    )  # fmt: skip
+    trials = run_peg_trials(
+        PegTrialConfig(model=str(pred_dir), trials=4, seed=0, workers=2, examples=2,
+                       out=str(root / "runs")),
+        progress=False,
+    )  # fmt: skip
+    rep.text(
+        "Closed loop on the twin: 4 start states uniform in ±20 mm, every strategy on the "
+        "same ones, 15 s limit, safety layer at 40 N (joint-torque regressor trained above)."
+    )
+    rep.table(
+        ["strategy", "success", "95% CI (Wilson)", "median s", "peak N", "safety events"],
+        [[k, s["success_rate"], s["success_rate_ci95"], s["median_seconds"],
+          s["peak_force_max"], s["safety_violations"]] for k, s in trials["strategies"].items()],
+    )  # fmt: skip
+    run = Path(trials["run_dir"])
+    for name, caption in (
+        ("success_vs_time.png", "success rate vs time"),
+        ("example_paths.png", "example XY paths"),
+        ("example_forces.png", "example force traces"),
+    ):
+        if (run / name).exists():
+            rep.figure(run / name, caption)
+    rep.text(f"trial report: {run}/report.html")
+
+
 @stage("teach")
 def _teach(root: Path, rep: Report) -> None:
     from assemblykit.teach.demonstrations import TeachConfig, record_demonstrations

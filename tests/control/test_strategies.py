@@ -139,3 +139,15 @@ def test_a_wrong_model_keeps_the_search_inside_its_region(cls):
     res = run_strategy(robot, strat, limits=SafetyLimits(), time_limit_s=4.0, record=True)
     assert res.status == "time_limit" and sum(res.safety_counts.values()) == 0
     assert max(res.trace["x"]) == pytest.approx(25.0, abs=1e-6)
+
+
+def test_a_force_above_the_backoff_lifts_instead_of_moving():
+    strat = SpiralSearch(backoff_force_n=36.0)
+    strat.phase, strat.contact_z = "search", 0.0
+    obs = {"pose": np.zeros(6), "wrench": np.array([0.0, 0.0, 37.0, 0, 0, 0]), "history": None,
+           "channel_names": (), "time": 0.0}  # fmt: skip
+    a = strat.select_action(obs)
+    assert np.allclose(a.move_mm, [0.0, 0.0, strat.max_dz_mm]) and strat.n_backoffs == 1
+    obs["wrench"][2] = 30.0
+    a = strat.select_action(obs)
+    assert np.hypot(*a.move_mm[:2]) > 0  # below it the spiral goes on

@@ -193,17 +193,21 @@ class Predictor:
         return self.predict_window(h[self._index_cache[1], -self.window :])
 
     # ---- files --------------------------------------------------------------------------
-    def save(self, directory: str | Path) -> Path:
-        """Write ``predictor.json`` and ``model/`` into ``directory``."""
+    def save(self, directory: str | Path, *, model_dir: str = MODEL_DIR) -> Path:
+        """Write ``predictor.json`` and the model (in ``model_dir``, default ``model/``).
+
+        ``model_dir="."`` keeps the model files beside ``predictor.json`` (what
+        ``assemblykit train`` writes, so its directory also drives ``assemble``).
+        """
         from assemblykit.models import save_model
         from assemblykit.models._dnn import DNNRegressor, save_regressor
 
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         if isinstance(self.model, DNNRegressor):
-            save_regressor(self.model, directory / MODEL_DIR)
+            save_regressor(self.model, directory / model_dir)
         else:
-            save_model(self.model, directory / MODEL_DIR)
+            save_model(self.model, directory / model_dir)
         doc = {
             "format": "assemblykit-predictor",
             "version": 1,
@@ -213,7 +217,7 @@ class Predictor:
             "class_names": list(self.class_names),
             "target_names": list(self.target_names),
             "target_units": list(self.target_units),
-            "model_dir": MODEL_DIR,
+            "model_dir": model_dir,
             "info": self.info,
         }
         write_json(directory / PREDICTOR_FILE, json_safe(doc))

@@ -154,6 +154,10 @@ class ForceSearch:
         Largest z correction per cycle in the search.
     cycle_s : float, default 0.02
         Control cycle (seed 001: 20 ms).
+    backoff_force_n : float, default 36
+        Compliance of the strategy itself: a cycle that starts with ``|F|`` above this
+        makes no lateral move and lifts by ``max_dz_mm`` (a peg caught on the hole's edge
+        while sliding, or jammed, is relieved before the safety layer's 40 N stop).
     search_region_mm : float, default 25
         Half width of the square around the nominal hole (task frame origin) that the
         strategy searches: a move whose target lies outside is shortened to the region's
@@ -180,9 +184,11 @@ class ForceSearch:
         max_dz_mm: float = 0.1,
         cycle_s: float = 0.02,
         search_region_mm: float = 25.0,
+        backoff_force_n: float = 36.0,
     ):
         _positive(
             type(self).__name__, contact_force_n=contact_force_n, search_region_mm=search_region_mm,
+            backoff_force_n=backoff_force_n,
             descent_speed_mm_s=descent_speed_mm_s, insert_speed_mm_s=insert_speed_mm_s,
             target_depth_mm=target_depth_mm, drop_depth_mm=drop_depth_mm, force_gain_mm_per_n=force_gain_mm_per_n,
             max_dz_mm=max_dz_mm, cycle_s=cycle_s,
@@ -213,6 +219,7 @@ class ForceSearch:
         self.max_dz_mm = float(max_dz_mm)
         self.cycle_s = float(cycle_s)
         self.search_region_mm = float(search_region_mm)
+        self.backoff_force_n = float(backoff_force_n)
         self.reset()
 
     def reset(self) -> None:
@@ -221,6 +228,7 @@ class ForceSearch:
         self.contact_z: float | None = None
         self.insert_z: float | None = None
         self.n_drops = 0
+        self.n_backoffs = 0
         self._reset_search()
 
     def _reset_search(self) -> None:
@@ -233,6 +241,14 @@ class ForceSearch:
     def select_action(self, obs: dict[str, Any]) -> Action:
         """The move for this cycle from the observation (see the module docstring)."""
         action = self._action(obs)
+        if action.done:
+            return action
+        if float(np.linalg.norm(np.asarray(obs["wrench"][:3], dtype=float))) > self.backoff_force_n:
+            if getattr(self, "cmd_z", None) is not None:  # the hop's own z integral
+                self.cmd_z += self.max_dz_mm - float(action.move_mm[2])
+            action.move_mm = np.array([0.0, 0.0, self.max_dz_mm])
+            self.n_backoffs += 1
+            return action
         # keep the XY target inside the search region (NaN passes on to the safety layer)
         xy = np.asarray(obs["pose"][:2], dtype=float)
         r = self.search_region_mm

@@ -35,9 +35,9 @@ def train_model(
     device: str = "auto",
 ) -> dict[str, Any]:
     """Fit ``spec`` on ``dataset`` and save it under ``out``; returns the training summary."""
+    from assemblykit.control.predictor import Predictor
     from assemblykit.data import load
     from assemblykit.evaluate import classification_metrics
-    from assemblykit.models import save_model
     from assemblykit.tasks.bench import make_estimator
 
     ds = load(dataset)
@@ -49,7 +49,12 @@ def train_model(
     est.fit(train.X, train.y)
     fit_s = time.perf_counter() - t0
     out = Path(out)
-    save_model(est, out)
+    # a predictor manifest beside the model: `assemble btb --model OUT` runs it directly
+    Predictor(
+        est, channels=ds.channel_names, window=ds.length, kind="classifier",
+        class_names=ds.class_names, info={"spec": spec, "dataset": dataset,
+                                          "dataset_config": ds.meta.get("config")},
+    ).save(out, model_dir=".")  # fmt: skip
     summary: dict[str, Any] = {
         "dataset": dataset,
         "spec": spec,
