@@ -215,3 +215,36 @@ def predict(
     else:
         acc = f", accuracy {res['accuracy']:.4f}" if "accuracy" in res else ""
         typer.echo(f"{res['n']} predictions{acc}")
+
+
+@app.command("export")
+def export_model(
+    run_dir: str = typer.Argument(
+        ..., help="A directory written by `assemblykit train`, or a predictor directory."
+    ),
+    onnx: bool = typer.Option(False, "--onnx", help="Export to ONNX (the only format so far)."),
+    opset: int = typer.Option(18, "--opset", help="ONNX opset (>= 17; resized images need 18)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the export record as JSON."),
+) -> None:
+    """Export a saved network, input normalisation and encoding included (model.onnx)."""
+    import json
+
+    from assemblykit.errors import AssemblyKitError, ConfigError
+
+    try:
+        if not onnx:
+            raise ConfigError("choose an export format: --onnx")
+        from assemblykit.models._export import export_run_dir
+
+        info = export_run_dir(run_dir, opset=opset)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    if json_out:
+        typer.echo(json.dumps(info, indent=2))
+        return
+    parity = info["parity"]
+    shapes = ", ".join(f"{i['name']} {i['shape']} {i['dtype']}" for i in info["inputs"])
+    typer.echo(f"wrote {info['path']} (opset {info['opset']}; inputs {shapes})")
+    typer.echo(
+        f"parity vs torch: {parity['metric']} {parity['error']:.3g} (<= {parity['tolerance']:g})"
+    )
