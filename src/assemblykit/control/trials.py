@@ -69,8 +69,13 @@ class PegTrialConfig(Config):
     gif: bool = True
     workers: int = 1
     out: str = "runs"
+    predictor: str = "auto"
 
     def __post_init__(self) -> None:
+        from assemblykit.control._onnx import BACKENDS
+
+        if self.predictor not in BACKENDS:
+            raise ConfigError(f"predictor must be one of {BACKENDS}, got {self.predictor!r}")
         if not isinstance(self.trials, int) or self.trials < 1:
             raise ConfigError(f"trials must be an int >= 1, got {self.trials!r}")
         if not self.error_mm > 0 or not self.time_limit_s > 0:
@@ -84,26 +89,32 @@ class PegTrialConfig(Config):
             raise ConfigError(f"strategies {learned} need a model (--model RUN_DIR)")
 
 
-_PREDICTORS: dict[str, Any] = {}
+_PREDICTORS: dict[tuple[str, str], Any] = {}
 
 
-def _predictor(path: str) -> Any:
-    """One loaded predictor per process (workers load it once, not per trial)."""
-    if path not in _PREDICTORS:
+def _predictor(path: str, backend: str = "auto") -> Any:
+    """One loaded predictor per process (workers load it once, not per trial).
+
+    ``backend``: ``auto`` runs the ONNX export when one made from these weights is present
+    (``assemblykit export RUN_DIR --onnx``), the torch model otherwise; ``torch`` / ``onnx``
+    force one (``onnx`` without a matching export is an error).
+    """
+    key = (str(path), backend)
+    if key not in _PREDICTORS:
         import torch
 
-        from assemblykit.control.predictor import Predictor
+        from assemblykit.control._onnx import load_predictor
 
         torch.set_num_threads(1)  # one trial per process: no thread oversubscription
-        _PREDICTORS[path] = Predictor.load(path)
-    return _PREDICTORS[path]
+        _PREDICTORS[key] = load_predictor(path, backend)
+    return _PREDICTORS[key]
 
 
-def _make_strategy(name: str, model: str, **params: Any) -> Any:
+def _make_strategy(name: str, model: str, *, backend: str = "auto", **params: Any) -> Any:
     from assemblykit.registry import STRATEGIES
 
     if STRATEGIES.get(name).tags.get("learned"):
-        return STRATEGIES.create(name, predictor=_predictor(model), **params)
+        return STRATEGIES.create(name, predictor=_predictor(model, backend), **params)
     return STRATEGIES.create(name, **params)
 
 
@@ -117,8 +128,8 @@ def _peg_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
     out = []
     for name in params["strategies"]:
         strategy = _make_strategy(
-            name, params["model"], contact_force_n=params["contact_force_n"],
-            search_force_n=params["search_force_n"],
+            name, params["model"], backend=params.get("predictor", "auto"),
+            contact_force_n=params["contact_force_n"], search_force_n=params["search_force_n"],
         )  # fmt: skip
         robot = PegTwinRobot(
             scene,
@@ -237,6 +248,7 @@ def run_peg_trials(
             "limits": limits,
             "search_force_n": cfg.search_force_n,
             "contact_force_n": cfg.contact_force_n,
+            "predictor": cfg.predictor,
             "record": i < cfg.examples,
         }
         for i in range(cfg.trials)
@@ -373,7 +385,8 @@ def _btb_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
         rng = np.random.default_rng(np.random.SeedSequence([params["seed"], params["trial"], 7]))
         pusher = BtbTwinPusher(cfg, rng, tuple(params["start_mm"]))
         if name == "btb-mating":
-            row = btb_mating(pusher, _predictor(params["model"]), max_force_n=params["max_force_n"])
+            pred = _predictor(params["model"], params.get("predictor", "auto"))
+            row = btb_mating(pusher, pred, max_force_n=params["max_force_n"])
         else:
             push = pusher.push()
             bad = push.peak_force > params["max_force_n"]
@@ -400,6 +413,7 @@ def run_btb_trials(
     out: str = "runs",
     progress: bool = True,
     run_dir: str | Path | None = None,
+    predictor: str = "auto",
 ) -> dict[str, Any]:
     """BtB trials: the mating loop vs blind mating at the nominal position, same starts.
 
@@ -424,6 +438,7 @@ def run_btb_trials(
             "seed": seed,
             "start_mm": starts[i].tolist(),
             "max_force_n": max_force_n,
+            "predictor": predictor,
         }
         for i in range(trials)
     ]
@@ -455,6 +470,7 @@ def run_btb_trials(
         }  # fmt: skip
     doc = json_safe({
         "task": "btb", "model": str(model), "trials": trials, "seed": seed, "max_force_n": max_force_n,
+        "predictor": predictor,
         "ci_method": "Wilson score interval, 95 %", "strategies": summary,
         "wall_seconds": time.perf_counter() - t0, "run_dir": str(run),
         **_headline(summary, list(summary)),
