@@ -3,7 +3,10 @@
 Importing this package registers the strategies in :data:`assemblykit.registry.STRATEGIES`.
 """
 
-from assemblykit.control import strategies  # noqa: F401  (registers the strategies)
+from assemblykit.control import (
+    mpcc,  # noqa: F401  (registers the MPCC strategies)
+    strategies,  # noqa: F401  (registers the strategies)
+)
 from assemblykit.control.predictor import (
     INPUT_GROUPS,
     INPUT_SETS,

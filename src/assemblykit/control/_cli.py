@@ -33,6 +33,9 @@ def peg(
     ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     no_gif: bool = typer.Option(False, "--no-gif", help="Skip the rendered example GIF."),
+    predictor: str = typer.Option(
+        "auto", "--predictor", help="auto (ONNX export if present) | torch | onnx."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Peg-in-hole trials: the learned search-and-insert against spiral and straight descent."""
@@ -46,6 +49,7 @@ def peg(
         cfg = PegTrialConfig(
             model=model or "", trials=trials, seed=seed, strategies=names, error_mm=error_mm,
             time_limit_s=time_limit, max_force_n=max_force, workers=workers, out=out, gif=not no_gif,
+            predictor=predictor,
         )  # fmt: skip
         doc = run_peg_trials(cfg, ray_address=ray_address, progress=not json_out)
     except (AssemblyKitError, ValueError) as exc:
@@ -76,6 +80,9 @@ def btb(
     workers: int = typer.Option(1, "--workers", help="Processes."),
     ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
     out: str = typer.Option("runs", "--out"),
+    predictor: str = typer.Option(
+        "auto", "--predictor", help="auto (ONNX export if present) | torch | onnx."
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """BtB connector mating (seed 000 §4.6.2): probe, region, correct, mate; vs blind mating."""
@@ -85,7 +92,7 @@ def btb(
     try:
         doc = run_btb_trials(
             model, trials=trials, seed=seed, max_force_n=max_force, workers=workers,
-            ray_address=ray_address, out=out, progress=not json_out,
+            ray_address=ray_address, out=out, progress=not json_out, predictor=predictor,
         )  # fmt: skip
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
@@ -97,5 +104,59 @@ def btb(
         typer.echo(
             f"{name:12s} success {s['success_rate']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] (Wilson)  "
             f"peak {s['peak_force_max']:.1f} N  safety events {s['safety_violations']}"
+        )
+    typer.echo(f"wrote {doc['run_dir']}")
+
+
+@app.command()
+def mpcc(
+    model: list[str] = typer.Option(
+        None,
+        "--model",
+        help="Aligner directory from train_mpcc_aligner (repeatable: one row each).",
+    ),
+    trials: int = typer.Option(200, "--trials", help="Start states (each run by every strategy)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the start states and randomisation."),
+    no_baseline: bool = typer.Option(
+        False, "--no-baseline", help="Skip the calibration-only (RT18) row."
+    ),
+    max_attempts: int = typer.Option(10, "--max-attempts", help="Buckling attempts at most."),
+    max_force: float = typer.Option(40.0, "--max-force", help="Safety force limit [N]."),
+    friction: float = typer.Option(
+        None, "--friction", help="Pin/hole friction of the trial scene (default: the dataset's)."
+    ),
+    workers: int = typer.Option(1, "--workers", help="Processes."),
+    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """MPCC (seed 003): DSNN iterative alignment + spiral buckling + ring turn vs calibration-only."""
+    from assemblykit.control.mpcc import MpccTrialConfig, run_mpcc_trials
+    from assemblykit.errors import AssemblyKitError
+
+    try:
+        cfg = MpccTrialConfig(
+            models=list(model or []), trials=trials, seed=seed, calibration_only=not no_baseline,
+            max_attempts=max_attempts, max_force_n=max_force, workers=workers, out=out,
+            scene={} if friction is None else {"friction": friction},
+        )  # fmt: skip
+        doc = run_mpcc_trials(cfg, ray_address=ray_address, progress=not json_out)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    if json_out:
+        keys = ("success_at", "mean_abs_error_mm", "safety_violations", "run_dir")
+        typer.echo(
+            json.dumps({k: doc[k] for k in keys} | {"strategies": doc["strategies"]}, indent=2)
+        )
+        return
+    for name, s in doc["strategies"].items():
+        at = "  ".join(
+            f"≤{k}: {v['rate']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]"
+            for k, v in s["success_at"].items()
+        )
+        e = s["mean_abs_error_mm"] or [float("nan")] * 2
+        typer.echo(
+            f"{name:40s} {at}  mean |e| {e[0]:.2f}/{e[1]:.2f} mm  "
+            f"safety events {s['safety_violations']}"
         )
     typer.echo(f"wrote {doc['run_dir']}")
