@@ -9,21 +9,38 @@ that is wall time the controller waits anyway).
 Usage::
 
     python benchmarks/control_latency.py --model RUN_DIR [--trials 3] [--threads 1]
+    python benchmarks/control_latency.py --spec cnn1d --backend both --threads 1 2 \\
+        --cycles 1000 --json out.json
+    python benchmarks/control_latency.py --dsnn --backend both --threads 1 2
 
-Without ``--model`` a DNN regressor is trained in a few seconds on a small collection so
-the benchmark is self-contained. Prints p50 / p99 / max [ms] and the ratio p99 / 20 ms.
+Without ``--model`` a model of ``--spec`` (default a DNN regressor) is trained in a few
+seconds on a small collection so the benchmark is self-contained. ``--backend onnx``/``both``
+exports it (``model/model.onnx``) and times ONNX Runtime too; ``--threads`` lists the thread
+counts to time (torch threads and ONNX Runtime intra-op threads alike). Trials run until
+``--cycles`` cycles (and ``--trials`` trials) are timed; the first ``--warmup`` cycles of a
+setting are not counted. Prints p50 / p99 / max [ms] against ``--target-ms`` (default 1 ms:
+the force/torque target; the 20 ms cycle is printed as well).
+
+``--dsnn`` times the seed-003 Siamese aligner's ``predict_step`` (the DSNN ``cpu`` config on
+two 96 px cameras, weights from a one-epoch fit on random images: latency does not depend
+on them) against seed 003's 43 ms response time (measured there on a GPU).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import tempfile
 import time
 
 import numpy as np
 
+CYCLE_MS = 20.0
+DSNN_TARGET_MS = 43.0
 
-def _quick_model(tmp: str) -> str:
+
+def _quick_model(tmp: str, spec: str) -> str:
     from assemblykit.sim.peg import PegConfig, simulate_peg
     from assemblykit.tasks.peg import train_predictor
 
@@ -31,49 +48,188 @@ def _quick_model(tmp: str) -> str:
         PegConfig(grid_half_mm=8.0, grid_step_mm=4.0, descent_speed_mm_s=2.0, hold_ms=200.0),
         progress=False, verbose=False,
     )  # fmt: skip
-    spec = "dnn-regression:hidden_units=128-96-128,max_epochs=5"
     train_predictor(ds, spec, tmp, inputs="all", device="cpu")
     return tmp
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", help="predictor directory; default: train a small one")
-    ap.add_argument("--trials", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=1, help="torch threads")
-    args = ap.parse_args()
+def _stats(ms: np.ndarray, target_ms: float) -> dict:
+    p50, p99 = np.percentile(ms, [50, 99])
+    return {
+        "cycles": int(ms.size),
+        "p50_ms": float(p50),
+        "p99_ms": float(p99),
+        "max_ms": float(ms.max()),
+        "target_ms": target_ms,
+        "met": bool(p99 <= target_ms),
+    }
+
+
+def _set_threads(threads: int) -> None:
     import torch
 
-    torch.set_num_threads(args.threads)
-    from assemblykit.control import Predictor, SearchAndInsert
+    torch.set_num_threads(threads)
+
+
+class _TimedPredictor:
+    """``pred`` with the duration of each call recorded (the model's share of a cycle)."""
+
+    def __init__(self, pred):
+        self._pred = pred
+        self.calls: list[float] = []
+
+    def __getattr__(self, name):
+        return getattr(self._pred, name)
+
+    def __call__(self, history, channel_names):
+        t0 = time.perf_counter()
+        out = self._pred(history, channel_names)
+        self.calls.append(time.perf_counter() - t0)
+        return out
+
+
+def time_strategy(
+    pred, *, cycles: int, trials: int, warmup: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Latencies [ms] of search-and-insert cycles on the peg twin with predictor ``pred``,
+    and of the predictor calls within them."""
+    from assemblykit.control import SearchAndInsert
     from assemblykit.control._loop import run_strategy
     from assemblykit.control.twin_robot import PegTwinRobot
     from assemblykit.sim.peg import PegConfig
 
+    scene = PegConfig.from_dict(pred.info.get("dataset_config") or {})
+    lat: list[float] = []
+    timed = _TimedPredictor(pred)
+    rng = np.random.default_rng(seed)
+    i = 0
+    while len(lat) < cycles + warmup or i < trials:
+        robot = PegTwinRobot(
+            scene, episode=2_000_000 + i, start_mm=tuple(rng.uniform(-15, 15, 2)), max_seconds=7
+        )
+        res = run_strategy(robot, SearchAndInsert(timed, search_force_n=20.0), time_limit_s=5.0)
+        lat += res.latency_s
+        i += 1
+    return np.array(lat[warmup:]) * 1e3, np.array(timed.calls[warmup:]) * 1e3
+
+
+def bench_predictor(args) -> dict:
+    from assemblykit.control._onnx import load_predictor
+    from assemblykit.models._export import export_run_dir
+
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        path = args.model or _quick_model(tmp)
-        pred = Predictor.load(path)
-        scene = PegConfig.from_dict(pred.info.get("dataset_config") or {})
-        lat: list[float] = []
-        rng = np.random.default_rng(0)
+        path = args.model or _quick_model(tmp, args.spec)
+        backends = ["torch", "onnx"] if args.backend == "both" else [args.backend]
+        if "onnx" in backends:
+            export_run_dir(path)
+        spec = None
+        for backend in backends:
+            for threads in args.threads:
+                _set_threads(threads)
+                kw = {"intra_op_threads": threads} if backend == "onnx" else {}
+                pred = load_predictor(path, backend=backend, **kw)
+                spec = pred.info.get("spec")
+                t0 = time.perf_counter()
+                ms, model_ms = time_strategy(
+                    pred, cycles=args.cycles, trials=args.trials, warmup=args.warmup
+                )
+                row = {"backend": backend, "threads": threads, **_stats(ms, args.target_ms)}
+                row["predict"] = _stats(model_ms, args.target_ms)
+                row["wall_s"] = time.perf_counter() - t0
+                rows.append(row)
+                _print_row(row, f"{spec} [{len(pred.channels)} x {pred.window}]")
+    return {"model": spec, "kind": "strategy", "rows": rows}
+
+
+def bench_dsnn(args) -> dict:
+    from assemblykit.models._export import OnnxModel, export_onnx
+    from assemblykit.registry import MODELS
+
+    _set_threads(max(args.threads))
+    rng = np.random.default_rng(0)
+    X = rng.integers(0, 256, (8, 12, 96, 96), dtype=np.uint8)
+    y = rng.standard_normal((8, 2)).astype(np.float32)
+    est = MODELS.create(
+        "dsnn", config="cpu", max_epochs=1, pretrain_epochs=0, batch_size=4, device="cpu",
+        random_state=0,
+    ).fit(X, y)  # fmt: skip
+    ref, dev = X[0, :6], X[0, 6:]
+    n = max(args.dsnn_repeats, 1)
+    budget = args.dsnn_budget_s
+    backends = ["torch", "onnx"] if args.backend == "both" else [args.backend]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        onnx_file = export_onnx(est, os.path.join(tmp, "dsnn.onnx"), example=X[:4]) if (
+            "onnx" in backends
+        ) else None  # fmt: skip
+        for backend in backends:
+            for threads in args.threads:
+                _set_threads(threads)
+                if backend == "torch":
+                    ms = _time_calls(lambda: est.predict_step(ref, dev), n, budget_s=budget)
+                else:
+                    model = OnnxModel(onnx_file, intra_op_threads=threads)
+                    ms = _time_calls(lambda m=model: m.predict_step(ref, dev), n, budget_s=budget)
+                row = {"backend": backend, "threads": threads, **_stats(ms, DSNN_TARGET_MS)}
+                rows.append(row)
+                _print_row(row, "dsnn cpu config predict_step (2 cameras, 96 px)")
+    return {"model": "dsnn:config=cpu", "kind": "predict_step", "rows": rows}
+
+
+def _time_calls(fn, n: int, warmup: int = 5, budget_s: float = np.inf) -> np.ndarray:
+    """``n`` timed calls [ms] after ``warmup``; fewer (at least 20) if ``budget_s`` runs out."""
+    for _ in range(warmup):
+        fn()
+    out = []
+    start = time.perf_counter()
+    for _ in range(n):
         t0 = time.perf_counter()
-        for i in range(args.trials):
-            robot = PegTwinRobot(
-                scene, episode=2_000_000 + i, start_mm=tuple(rng.uniform(-15, 15, 2)), max_seconds=7
-            )
-            res = run_strategy(robot, SearchAndInsert(pred, search_force_n=20.0), time_limit_s=5.0)
-            lat += res.latency_s
-        wall = time.perf_counter() - t0
-    ms = np.array(lat) * 1e3
-    p50, p99 = np.percentile(ms, [50, 99])
+        fn()
+        out.append((time.perf_counter() - t0) * 1e3)
+        if len(out) >= 20 and time.perf_counter() - start > budget_s:
+            break
+    return np.array(out)
+
+
+def _print_row(row: dict, what: str) -> None:
+    if "predict" in row:
+        p = row["predict"]
+        print(
+            f"{what} {row['backend']:>5} {row['threads']} thread(s), predictor call alone: "
+            f"{p['cycles']} calls, p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, "
+            f"max {p['max_ms']:.3f} ms",
+            flush=True,
+        )
     print(
-        f"model: {pred.info.get('spec')} on {len(pred.channels)} channels x {pred.window} samples"
+        f"{what} {row['backend']:>5} {row['threads']} thread(s): {row['cycles']} cycles, "
+        f"p50 {row['p50_ms']:.3f} ms, p99 {row['p99_ms']:.3f} ms, max {row['max_ms']:.3f} ms; "
+        f"target p99 <= {row['target_ms']:g} ms: {'met' if row['met'] else 'NOT met'}; "
+        f"p99 / {CYCLE_MS:g} ms cycle = {row['p99_ms'] / CYCLE_MS:.3f}",
+        flush=True,
     )
-    print(f"cycles timed: {len(ms)} over {args.trials} trials ({wall:.1f} s wall incl. physics)")
-    print(f"predict-and-command latency: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {ms.max():.3f} ms")
-    print(
-        f"p99 / 20 ms cycle = {p99 / 20.0:.3f} ({'fits' if p99 < 20.0 else 'does NOT fit'} the cycle)"
-    )
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", help="predictor directory; default: train a small one")
+    ap.add_argument("--spec", default="dnn-regression:hidden_units=128-96-128,max_epochs=5")
+    ap.add_argument("--trials", type=int, default=3, help="trials at least")
+    ap.add_argument("--cycles", type=int, default=0, help="timed cycles at least")
+    ap.add_argument("--warmup", type=int, default=20, help="untimed first cycles per setting")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1], help="thread counts to time")
+    ap.add_argument("--backend", choices=["torch", "onnx", "both"], default="torch")
+    ap.add_argument("--target-ms", type=float, default=1.0, help="p99 target [ms]")
+    ap.add_argument("--dsnn", action="store_true", help="time the DSNN cpu config instead")
+    ap.add_argument("--dsnn-repeats", type=int, default=1000)
+    ap.add_argument("--dsnn-budget-s", type=float, default=float("inf"), help="per setting")
+    ap.add_argument("--json", help="write the measurements here")
+    args = ap.parse_args(argv)
+    res = bench_dsnn(args) if args.dsnn else bench_predictor(args)
+    res["cpus"] = os.cpu_count()
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(res, f, indent=2)
+    return res
 
 
 if __name__ == "__main__":

@@ -7,11 +7,15 @@ real time per core. ``--full`` runs all 121 positions (the seed's dataset) once 
 
     python benchmarks/twin.py                 # 8 episodes, 1 and 2 workers
     python benchmarks/twin.py --full          # the 121-position protocol
+    python benchmarks/twin.py --episodes 4 --json twin.json   # also write the figures
+
+Physics steps per CPU second are ``sim s / timestep / cpu s`` of the single-process loop.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 
@@ -28,12 +32,13 @@ def _positions(n: int) -> tuple[tuple[float, float], ...]:
     return tuple(tuple(map(float, grid[i])) for i in idx)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--full", action="store_true", help="all 121 positions")
-    args = ap.parse_args()
+    ap.add_argument("--json", help="write the figures here")
+    args = ap.parse_args(argv)
     cfg = PegConfig() if args.full else PegConfig(positions_mm=_positions(args.episodes))
     n = len(cfg.grid())
 
@@ -71,7 +76,26 @@ def main() -> None:
         print(f"{name:<28} {k:>8d} {s:>8.1f} {w:>8.2f} {c:>8.2f} {s / w:>13.1f} {s / c:>12.1f}")
     if args.workers > 1:
         print(f"speed-up (wall) {args.workers} workers vs 1: {runs[1] / runs[args.workers]:.2f}x")
-    print(f"real-time factor per core (CPU time): {sim / rows[0][4]:.1f}x (target >= 20x)")
+    rtf = sim / rows[0][4]
+    steps = sim / cfg.timestep / rows[0][4]
+    print(f"physics steps per CPU second: {steps:,.0f}")
+    print(f"real-time factor per core (CPU time): {rtf:.1f}x (target >= 20x)")
+    res = {
+        "episodes": n,
+        "sim_s": sim,
+        "timestep_s": cfg.timestep,
+        "steps_per_cpu_s": steps,
+        "realtime_factor_per_core": rtf,
+        "realtime_factor_wall_1proc": sim / rows[0][3],
+        "simulate_wall_s": {str(w): t for w, t in runs.items()},
+        "speedup": runs[1] / runs[args.workers] if args.workers > 1 else None,
+        "cpus": os.cpu_count(),
+        "load_average": os.getloadavg()[0],
+    }
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(res, f, indent=2)
+    return res
 
 
 if __name__ == "__main__":
