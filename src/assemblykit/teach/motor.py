@@ -2,9 +2,9 @@
 
 Everything here talks to a small joint-level interface, :class:`JointBus` (read joint
 states, command a duty cycle / current / position, zero an encoder), so the same homing
-and teaching routines drive the twin (:class:`SimJointBus`) or a real driver. CAN framing
-is not implemented: python-can is not a dependency (a real driver implements
-:class:`JointBus` over its own CAN code).
+and teaching routines drive the twin (:class:`SimJointBus`) or a real driver. The CAN
+framing of the AK drivers (servo and MIT mode) and a :class:`JointBus` over python-can are in
+:mod:`assemblykit.teach.can` (``CanJointBus``; ``VirtualAkMotor`` answers on a virtual bus).
 
 Unit conversions (seed 004 §2.3.1): the AK drivers take and report velocity in electrical
 RPM of the motor rotor, ``ERPM = RPM_output * gear_ratio * pole_pairs``; the seed's driver
