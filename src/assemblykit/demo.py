@@ -235,6 +235,46 @@ def _peg(root: Path, rep: Report) -> None:
     rep.text(f"trial report: {run}/report.html")
 
 
+@stage("mpcc")
+def _mpcc(root: Path, rep: Report) -> None:
+    from assemblykit.control.mpcc import MpccTrialConfig, run_mpcc_trials, train_mpcc_aligner
+    from assemblykit.sim.mpcc import MpccConfig, simulate_mpcc
+
+    data = root / "data" / "mpcc.h5"
+    cfg = MpccConfig(n_episodes=8, samples_per_episode=10, height=64, width=64)
+    simulate_mpcc(cfg, data, workers=2, progress=False, verbose=False)
+    spec = "dsnn-resnetsed50-lstm:config=tiny,max_epochs=5,pretrain_epochs=2,batch_size=8"
+    aligner = root / "runs" / "mpcc-aligner"
+    info = train_mpcc_aligner(data, spec, aligner, quick=True)
+    doc = run_mpcc_trials(
+        MpccTrialConfig(models=[str(aligner)], trials=3, seed=0, max_attempts=5, workers=2,
+                        out=str(root / "runs")),
+        progress=False,
+    )  # fmt: skip
+    rep.heading("Digital twin II (seed 003): multi-pin circular connector, DSNN aligner (tiny)")
+    rep.text(
+        f"{cfg.n_samples} reference/deviation image pairs at 64 px from the two eye-in-hand "
+        f"cameras; {spec} trained for a few epochs (test MAE per axis "
+        f"{[round(v, 2) for v in info['test_mae_mm']]} mm: a demo of the pipeline, not of "
+        "the accuracy; the CPU and paper configs run with `assemblykit bench`). Three "
+        "closed-loop trials from the calibration error distribution of seed 003 §4.2."
+    )
+    rep.table(
+        ["strategy", "success <= 1", "<= 5 buckling attempts", "mean |error| after alignment mm",
+         "safety events"],
+        [[k, v["1"]["rate"], v["5"]["rate"], doc["mean_abs_error_mm"][k],
+          doc["safety_violations"][k]] for k, v in doc["success_at"].items()],
+    )  # fmt: skip
+    run = Path(doc["run_dir"])
+    for name, caption in (
+        ("vision_panel.png", "raw image, ROI, mask, reference vs deviation"),
+        ("alignment_error.png", "alignment error per iteration"),
+    ):
+        if (run / name).exists():
+            rep.figure(run / name, caption)
+    rep.text(f"trial report: {run}/report.html")
+
+
 @stage("teach")
 def _teach(root: Path, rep: Report) -> None:
     from assemblykit.teach.demonstrations import TeachConfig, record_demonstrations
