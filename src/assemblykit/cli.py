@@ -111,7 +111,9 @@ def bench(
     model: list[str] = typer.Option(
         ..., "--model", help="name or name:key=value,... (repeatable)."
     ),
-    split: str = typer.Option("archive", "--split", help="archive | stratified | group."),
+    split: str = typer.Option(
+        "archive", "--split", help="archive | stratified | group | random (regressors)."
+    ),
     seeds: int = typer.Option(3, "--seeds", help="Repetitions (seeds 0..N-1)."),
     test_size: float = typer.Option(0.25, "--test-size", help="Test fraction for drawn splits."),
     quick: bool = typer.Option(False, "--quick", help="Shrink epochs for CPU demos."),
@@ -126,8 +128,18 @@ def bench(
     moved: list[str] = typer.Option(
         None, "--moved", help="peg-generalisation: a collection with the hole moved (repeatable)."
     ),
+    sequences: bool = typer.Option(
+        False,
+        "--sequences",
+        help="Regressors: samples sharing Dataset.groups are one sequence (sequence_ids).",
+    ),
 ) -> None:
-    """Fit and score models on one dataset over repeated seeds; write a run directory."""
+    """Fit and score models on one dataset over repeated seeds; write a run directory.
+
+    Classifiers are scored on the labels (accuracy, F1, ...); when every model is a
+    regressor, on the targets: max / min / mean absolute error per axis (mm where the
+    dataset states a scale), parameter count and response time (seed 003 Tables 1-2).
+    """
     from assemblykit.errors import AssemblyKitError
     from assemblykit.tasks.bench import BenchConfig, bench_json, run_bench
 
@@ -149,6 +161,7 @@ def bench(
                 out=out,
                 protocol=protocol,
                 moved=list(moved or []),
+                sequences=sequences,
             )
         doc = run_bench(cfg, progress=not json_out)
     except (AssemblyKitError, ValueError) as exc:
@@ -161,6 +174,17 @@ def bench(
         for r in doc["rows"]:
             m = r["metric"]
             typer.echo(f"{r['label']:70s} {m} {fmt(r[m])} CI {fmt(r[m + '_ci95'])}")
+        typer.echo(f"run directory: {doc['run_dir']}")
+    elif doc.get("task") == "regression":
+        from assemblykit.evaluate._report import fmt
+
+        sfx = f"_{doc['physical_unit']}" if doc["physical_unit"] else ""
+        unit = doc["physical_unit"] or "/".join(doc["target_units"]) or "target units"
+        for m in doc["models"]:
+            errs = ", ".join(f"{a} {fmt(m[f'mae_{a}{sfx}'])}" for a in doc["axes"])
+            typer.echo(
+                f"{m['spec']:40s} MAE [{unit}] {errs}; response {fmt(m['response_ms'], 2)} ms"
+            )
         typer.echo(f"run directory: {doc['run_dir']}")
     else:
         from assemblykit.evaluate._report import fmt

@@ -14,13 +14,34 @@ Splits: ``archive`` uses the dataset's official train/test split for every seed 
 model's randomness changes); ``stratified`` draws one stratified split per seed;
 ``group`` draws one group-aware split per seed (samples sharing ``Dataset.groups`` never
 straddle train and test).
+
+Regressors (seed 003 Tables 1–2, seed 001's position error). When every spec is a
+regressor (``MODELS`` tag ``kind="regressor"``) the dataset's ``targets`` are fitted instead
+of its labels (a mix of classifiers and regressors is a :class:`ConfigError`). Per seed and
+target axis the test scores are the mean, max and min absolute error (seed 003 Eq. 12–14)
+and the RMSE, in the targets' own scale and, where the dataset states one
+(``meta["target_scale"]`` of mpcc data, :func:`assemblykit.sim.mpcc.offsets_mm`), in mm;
+beside them the parameter count and the response time (median milliseconds of ``predict``
+on one sample after warm-up calls, seed 003 Table 2). Paired tests compare models on their
+per-seed MAE averaged over the axes. Splits: ``archive``, ``group`` (by ``Dataset.groups``,
+no labels needed) and ``random`` (a plain shuffle per seed, regressors only).
+
+Inputs. A model tagged ``input="images"`` (the Siamese aligners) gets ``Dataset.images``,
+without the channels that ``meta["image_layout"]`` names ``*_mask`` (the segmentation
+labels mpcc data may carry); every other model gets ``Dataset.X``. With ``sequences=True``
+the samples sharing a ``Dataset.groups`` id are passed as one sequence (``sequence_ids``) to
+estimators whose ``fit``/``predict`` take that keyword (:class:`DSNNRegressor`'s LSTM then
+runs over them in array order). It is off by default: the groups of mpcc data are episodes,
+i.e. independent random deviations from one reference, not successive alignment steps.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import itertools
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any, ClassVar
@@ -32,7 +53,13 @@ from assemblykit.config import Config
 from assemblykit.errors import ConfigError, DataError
 from assemblykit.registry import MODELS, parse_spec
 
-SPLITS = ("archive", "stratified", "group")
+SPLITS = ("archive", "stratified", "group", "random")
+CLASSIFIER_SPLITS = ("archive", "stratified", "group")
+REGRESSOR_SPLITS = ("archive", "group", "random")
+#: Response time (seed 003 Table 2): median of this many one-sample predictions ...
+RESPONSE_REPEATS = 20
+#: ... after this many warm-up calls (lazy initialisation, caches, cuDNN autotuning).
+RESPONSE_WARMUP = 3
 _SCORES = (
     "test_accuracy",
     "train_accuracy",
@@ -50,7 +77,14 @@ _UNIT_INTERVAL = ("test_accuracy", "train_accuracy", "mean_class_accuracy", "mac
 
 @dataclasses.dataclass
 class BenchConfig(Config):
-    """What ``bench`` compares, on which data, under which protocol."""
+    """What ``bench`` compares, on which data, under which protocol.
+
+    ``split`` is one of :data:`CLASSIFIER_SPLITS` for classifiers and of
+    :data:`REGRESSOR_SPLITS` for regressors; ``test_size`` is the test fraction of the drawn
+    splits (0.1 gives seed 003's 7:2:1 with train + validation = 90 %, the validation part
+    being the estimator's own ``valid_fraction``); ``sequences`` passes ``Dataset.groups`` as
+    ``sequence_ids`` to regressors that take it (see the module docstring).
+    """
 
     config_type: ClassVar[str] = "bench"
 
@@ -67,6 +101,7 @@ class BenchConfig(Config):
     figures: bool = True
     protocol: str = "standard"
     moved: list[str] = dataclasses.field(default_factory=list)
+    sequences: bool = False
 
     def __post_init__(self) -> None:
         from assemblykit.tasks.peg import PEG_PROTOCOLS
@@ -83,6 +118,12 @@ class BenchConfig(Config):
             parse_spec(spec)
         if self.split not in SPLITS:
             raise ConfigError(f"split must be one of {SPLITS}, got {self.split!r}")
+        if self.split == "random" and self.protocol == "standard":
+            if model_kind(self.models) == "classifier":
+                raise ConfigError(
+                    f"split must be one of {CLASSIFIER_SPLITS} for classifiers, got 'random' "
+                    "(a plain shuffle is offered to regressors only; use 'stratified')"
+                )
         if not (isinstance(self.seeds, int) and self.seeds >= 1):
             raise ConfigError(f"seeds must be a positive integer, got {self.seeds!r}")
         if not 0 < self.test_size < 1:
@@ -107,6 +148,27 @@ def make_estimator(
     if extra:
         est.set_params(**extra)
     return est
+
+
+def model_kind(specs: list[str]) -> str:
+    """``"classifier"`` or ``"regressor"``: the ``kind`` tag shared by every spec.
+
+    Raises
+    ------
+    ConfigError
+        The specs mix kinds, or one has a kind ``bench`` cannot score.
+    UnknownNameError
+        A spec names no registered model.
+    """
+    kinds = {spec: MODELS.get(parse_spec(spec)[0]).tags.get("kind") for spec in specs}
+    found = set(kinds.values())
+    if len(found) == 1 and found <= {"classifier", "regressor"}:
+        return found.pop()
+    by_kind = ", ".join(f"{s!r} ({k})" for s, k in kinds.items())
+    raise ConfigError(
+        "bench compares classifiers with classifiers or regressors with regressors; "
+        f"got {by_kind}: run one bench per kind"
+    )
 
 
 def _splits(ds, cfg: BenchConfig) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -225,13 +287,16 @@ def summarise(rows: list[dict[str, Any]], specs: list[str], n_classes: int) -> l
     return out
 
 
-def pairwise_tests(rows: list[dict[str, Any]], specs: list[str]) -> list[dict[str, Any]]:
+def pairwise_tests(
+    rows: list[dict[str, Any]], specs: list[str], key: str = "test_accuracy"
+) -> list[dict[str, Any]]:
+    """Paired test of every pair of models on their per-seed ``key`` scores."""
     from assemblykit.evaluate import paired_test
 
     out = []
     for a, b in itertools.combinations(specs, 2):
-        ra = {r["seed"]: r["test_accuracy"] for r in rows if r["spec"] == a}
-        rb = {r["seed"]: r["test_accuracy"] for r in rows if r["spec"] == b}
+        ra = {r["seed"]: r[key] for r in rows if r["spec"] == a}
+        rb = {r["seed"]: r[key] for r in rows if r["spec"] == b}
         seeds = sorted(set(ra) & set(rb))
         res = paired_test([ra[s] for s in seeds], [rb[s] for s in seeds])
         out.append({"a": a, "b": b, **res})
@@ -249,9 +314,15 @@ def run_bench(
         from assemblykit.tasks.peg import run_peg_bench
 
         return run_peg_bench(cfg, progress=progress, run_dir=run_dir)
+    kind = model_kind(cfg.models)
     ds = _load(cfg)
+    if kind == "regressor":
+        return run_regression_bench(cfg, ds, progress=progress, run_dir=run_dir)
     if ds.y is None:
-        raise DataError(f"dataset {cfg.dataset!r} has no class labels; bench compares classifiers")
+        raise DataError(
+            f"dataset {cfg.dataset!r} has no class labels; bench compares classifiers on labels "
+            "(regressors on targets)"
+        )
     splits = _splits(ds, cfg)
     name = ds.meta.get("name") or Path(cfg.dataset).stem
     run = Path(run_dir) if run_dir else make_run_dir(cfg.out, name)
@@ -278,6 +349,7 @@ def run_bench(
     models = summarise(rows, cfg.models, ds.n_classes)
     doc = json_safe(
         {
+            "task": "classification",
             "dataset": cfg.dataset,
             "dataset_info": {**ds.describe(), "class_names": list(ds.class_names)},
             "split": cfg.split,
@@ -424,3 +496,460 @@ def _progress(enabled: bool):
 def bench_json(doc: dict[str, Any]) -> str:
     """The JSON document printed by ``bench --json`` (same as metrics.json)."""
     return json.dumps(doc, indent=2)
+
+
+# ---- regressors (seed 003 Tables 1-2) --------------------------------------------------------
+
+# Scores per target axis (seed 003 Eq. 12-14 and the RMSE), named ``<score>_<axis>[_mm]``.
+_AXIS_SCORES = ("mae", "max_abs_error", "min_abs_error", "rmse")
+_REGRESSION_EXTRA = (
+    "mean_mae",
+    "mean_euclidean_error",
+    "train_mean_mae",
+    "fit_seconds",
+    "predict_seconds",
+    "response_ms",
+    "n_parameters",
+)
+
+
+def model_input(spec: str, ds) -> np.ndarray:
+    """What a model sees of ``ds``: the images for models tagged ``input="images"`` (mask
+    channels named ``*_mask`` in ``meta["image_layout"]`` left out), else ``ds.X``."""
+    return _input_taker(spec, ds)(None)
+
+
+def _input_taker(spec: str, ds):
+    """``take(idx)``: the model's input rows ``idx`` (None: all) in one copy at most, so
+    that dropping mask channels of a large image set never copies it whole twice."""
+    if MODELS.get(parse_spec(spec)[0]).tags.get("input") != "images":
+        return lambda idx: ds.X if idx is None else ds.X[idx]
+    if ds.images is None:
+        raise DataError(f"model {spec!r} reads images, but the dataset has no Dataset.images")
+    images = ds.images
+    layout = ds.meta.get("image_layout")
+    keep = None
+    if isinstance(layout, list) and len(layout) == images.shape[1]:
+        rgb = [i for i, name in enumerate(layout) if not str(name).endswith("_mask")]
+        keep = np.asarray(rgb) if len(rgb) < len(layout) else None
+    if keep is None:
+        return lambda idx: images if idx is None else images[idx]
+    return lambda idx: images[:, keep] if idx is None else images[np.ix_(idx, keep)]
+
+
+def physical_targets(ds) -> tuple[np.ndarray, Any, str] | None:
+    """``(true targets in mm, pred -> mm, "mm")`` for datasets whose targets are scaled
+    (mpcc: ``meta["target_scale"]``), else None (the targets are in their own units)."""
+    scale = ds.meta.get("target_scale")
+    if not isinstance(scale, dict) or "max_offset_mm" not in scale:
+        return None
+    from assemblykit.sim.mpcc import offsets_mm, unscale_targets
+
+    m = float(scale["max_offset_mm"])
+    return offsets_mm(ds), (lambda pred: unscale_targets(pred, m)), "mm"
+
+
+def target_axes(ds) -> list[str]:
+    """Names of the target columns (``t0, t1, ...`` where the dataset names none)."""
+    d = ds.targets.shape[1] if ds.targets.ndim == 2 else 1
+    names = list(ds.target_names or ())
+    return names if len(names) == d else [f"t{i}" for i in range(d)]
+
+
+def regression_splits(ds, cfg: BenchConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """One (train, test) pair per seed for the regression path (no labels needed)."""
+    from assemblykit.data._splits import group_splits, official_split, train_val_test_split
+
+    if cfg.split not in REGRESSOR_SPLITS:
+        raise ConfigError(
+            f"split must be one of {REGRESSOR_SPLITS} for regressors, got {cfg.split!r} "
+            "(stratified splits need class labels)"
+        )
+    if cfg.split == "archive":
+        if ds.split is None:
+            raise DataError(
+                f"dataset {cfg.dataset!r} has no official train/test split; "
+                "use --split group or --split random"
+            )
+        return [official_split(ds)] * cfg.seeds
+    if cfg.split == "random":
+        ts = cfg.test_size
+        return [
+            (tr, te)
+            for tr, _, te in (
+                train_val_test_split(len(ds), (1 - ts, 0, ts), random_state=seed)
+                for seed in range(cfg.seeds)
+            )
+        ]
+    if ds.groups is None:
+        raise DataError(
+            f"dataset {cfg.dataset!r} has no groups; --split group needs Dataset.groups"
+        )
+    return list(
+        group_splits(ds.groups, n_splits=cfg.seeds, test_size=cfg.test_size, random_state=0)
+    )
+
+
+def _takes(method, name: str) -> bool:
+    try:
+        return name in inspect.signature(method).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def n_parameters(est) -> int | None:
+    """Trainable parameters of a fitted torch model (its ``n_parameters()`` where it has
+    one, else the numel of ``net_.module_``); None for models without a network."""
+    if callable(getattr(est, "n_parameters", None)):
+        return int(est.n_parameters())
+    module = getattr(getattr(est, "net_", None), "module_", None)
+    if module is None or not hasattr(module, "parameters"):
+        return None
+    return int(sum(p.numel() for p in module.parameters() if p.requires_grad))
+
+
+def response_time_ms(
+    est, x1: np.ndarray, *, repeats: int = RESPONSE_REPEATS, warmup: int = RESPONSE_WARMUP
+) -> float:
+    """Median wall time [ms] of ``est.predict`` on the one sample ``x1`` (shape (1, ...)),
+    after ``warmup`` untimed calls (seed 003 Table 2 "Response")."""
+    times = []
+    for i in range(warmup + repeats):
+        t0 = time.perf_counter()
+        est.predict(x1)  # returns numpy: a GPU model has synchronised when this returns
+        if i >= warmup:
+            times.append(1e3 * (time.perf_counter() - t0))
+    return float(np.median(times))
+
+
+def _axis_scores(
+    row: dict[str, Any], y_true: np.ndarray, y_pred: np.ndarray, axes: list[str], suffix: str
+) -> None:
+    from assemblykit.evaluate import regression_metrics
+
+    m = regression_metrics(y_true.reshape(len(y_true), -1), y_pred.reshape(len(y_pred), -1))
+    for score in _AXIS_SCORES:
+        for a, v in zip(axes, m[score], strict=True):
+            row[f"{score}_{a}{suffix}"] = v
+    row[f"mean_mae{suffix}"] = float(np.mean(m["mae"]))
+    row[f"mean_euclidean_error{suffix}"] = m["mean_euclidean_error"]
+
+
+def fit_and_score_regression(
+    spec: str, ds, train: np.ndarray, test: np.ndarray, *, seed: int, cfg: BenchConfig
+):
+    """One regression fit: returns ``(row, estimator, test predictions)``; predictions are
+    ``(n_test, d)`` in the targets' scale."""
+    est = make_estimator(spec, seed=seed, quick=cfg.quick, device=cfg.device)
+    take = _input_taker(spec, ds)
+    Y = np.asarray(ds.targets, dtype=np.float32)
+    Y = Y.reshape(len(Y), -1)
+    axes = target_axes(ds)
+    seq = cfg.sequences and ds.groups is not None
+    fit_kw = {"sequence_ids": ds.groups[train]} if seq and _takes(est.fit, "sequence_ids") else {}
+
+    def predict(idx: np.ndarray) -> np.ndarray:
+        kw = {"sequence_ids": ds.groups[idx]} if seq and _takes(est.predict, "sequence_ids") else {}
+        return np.asarray(est.predict(take(idx), **kw), dtype=float).reshape(len(idx), -1)
+
+    t0 = time.perf_counter()
+    est.fit(take(train), Y[train], **fit_kw)
+    fit_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pred = predict(test)
+    predict_s = time.perf_counter() - t0
+    pred_tr = predict(train)
+    config = getattr(est, "config_", None)
+    row: dict[str, Any] = {
+        "spec": spec,
+        "seed": seed,
+        "n_train": len(train),
+        "n_test": len(test),
+        "input": MODELS.get(parse_spec(spec)[0]).tags.get("input", "series"),
+        "sequences": bool(fit_kw),
+        "network_config": getattr(config, "name", None),
+    }
+    _axis_scores(row, Y[test], pred, axes, "")
+    phys = physical_targets(ds)
+    if phys is not None:
+        true_mm, to_mm, unit = phys
+        _axis_scores(row, true_mm[test], to_mm(pred), axes, f"_{unit}")
+    row["train_mean_mae"] = float(np.abs(pred_tr - Y[train]).mean())
+    row["fit_seconds"] = fit_s
+    row["predict_seconds"] = predict_s
+    row["response_ms"] = response_time_ms(est, take(test[:1]))
+    row["n_parameters"] = n_parameters(est)
+    return row, est, pred
+
+
+def regression_score_keys(axes: list[str], unit: str | None) -> list[str]:
+    """The numeric columns of a regression row that get a mean and CI over seeds."""
+    suffixes = ["", f"_{unit}"] if unit else [""]
+    keys = [f"{s}_{a}{u}" for u in suffixes for a in axes for s in _AXIS_SCORES]
+    keys += [f"{k}{u}" for u in suffixes[1:] for k in ("mean_mae", "mean_euclidean_error")]
+    return keys + list(_REGRESSION_EXTRA)
+
+
+def summarise_regression(
+    rows: list[dict[str, Any]], specs: list[str], keys: list[str]
+) -> list[dict[str, Any]]:
+    """Per-model means and 95% CIs (clipped at 0: errors and times) over seeds."""
+    from assemblykit.evaluate import mean_ci
+
+    out = []
+    for spec in specs:
+        mine = [r for r in rows if r["spec"] == spec]
+        if not mine:
+            continue
+        entry: dict[str, Any] = {
+            "spec": spec,
+            "n_seeds": len(mine),
+            "input": mine[0]["input"],
+            "sequences": mine[0]["sequences"],
+            "network_config": mine[0]["network_config"],
+        }
+        for key in keys:
+            vals = [r[key] for r in mine if r.get(key) is not None]
+            m, ci = mean_ci(vals, bounds=(0.0, math.inf)) if vals else (None, None)
+            entry[key] = m
+            entry[f"{key}_ci95"] = ci
+            entry[f"{key}_per_seed"] = vals
+        out.append(entry)
+    return out
+
+
+def run_regression_bench(
+    cfg: BenchConfig, ds, *, progress: bool = True, run_dir: str | Path | None = None
+) -> dict[str, Any]:
+    """The regression path of :func:`run_bench` (every spec a regressor)."""
+    from assemblykit.evaluate import make_run_dir
+
+    if ds.targets is None:
+        raise DataError(
+            f"dataset {cfg.dataset!r} has no regression targets (Dataset.targets); "
+            "bench compares regressors on targets"
+        )
+    splits = regression_splits(ds, cfg)
+    if cfg.sequences and ds.groups is None:
+        raise DataError(f"dataset {cfg.dataset!r} has no groups; --sequences needs Dataset.groups")
+    axes = target_axes(ds)
+    phys = physical_targets(ds)
+    unit = phys[2] if phys else None
+    name = ds.meta.get("name") or Path(cfg.dataset).stem
+    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, name)
+    run.mkdir(parents=True, exist_ok=True)
+    cfg.to_toml(run / "config.toml")
+
+    rows: list[dict[str, Any]] = []
+    histories: dict[str, list[dict[str, Any]]] = {}
+    scatter: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    jobs = [(spec, seed) for spec in cfg.models for seed in range(cfg.seeds)]
+    with _progress(progress) as bar:
+        task = bar.add_task("bench", total=len(jobs)) if bar else None
+        for spec, seed in jobs:
+            if bar:
+                bar.update(task, description=f"{spec} seed {seed}")
+            train, test = splits[seed]
+            row, est, pred = fit_and_score_regression(spec, ds, train, test, seed=seed, cfg=cfg)
+            rows.append(row)
+            if seed == 0:
+                true = ds.targets.reshape(len(ds), -1)[test]
+                scatter[spec] = (phys[0][test], phys[1](pred)) if phys else (true, pred)
+                if getattr(est, "history_", None):
+                    histories[spec] = est.history_
+            write_csv(run / "results.csv", rows)
+            if bar:
+                bar.advance(task)
+
+    keys = regression_score_keys(axes, unit)
+    info = ds.describe()
+    if ds.images is not None:
+        info["images"] = list(ds.images.shape[1:])
+    doc = json_safe(
+        {
+            "task": "regression",
+            "dataset": cfg.dataset,
+            "dataset_info": info,
+            "split": cfg.split,
+            "seeds": cfg.seeds,
+            "test_size": cfg.test_size if cfg.split != "archive" else None,
+            "quick": cfg.quick,
+            "sequences": cfg.sequences,
+            "axes": axes,
+            "target_units": list(ds.target_units or ()),
+            "physical_unit": unit,
+            "target_scale": ds.meta.get("target_scale") if unit else None,
+            "models": summarise_regression(rows, cfg.models, keys),
+            "paired_tests": pairwise_tests(rows, cfg.models, key="mean_mae"),
+            "paired_test_note": (
+                "per-seed test MAE averaged over the target axes; Wilcoxon signed-rank for "
+                "n >= 6 seeds, paired t-test below"
+            ),
+            "response_time_note": (
+                f"median of {RESPONSE_REPEATS} predict calls on one test sample after "
+                f"{RESPONSE_WARMUP} warm-up calls, device {cfg.device!r}, preprocessing included"
+            ),
+            "run_dir": str(run),
+        }
+    )
+    write_json(run / "metrics.json", doc)
+    if cfg.figures:
+        write_regression_report(run, doc, scatter, histories, cfg)
+    return doc
+
+
+def _with_ci(m: dict[str, Any], key: str, digits: int = 3) -> str:
+    v, ci = m.get(key), m.get(f"{key}_ci95")
+    if v is None:
+        return "–"
+    return f"{v:.{digits}f}" + (f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" if ci else "")
+
+
+def plot_pred_vs_true(
+    true: np.ndarray, pred: np.ndarray, axes: list[str], units: list[str], path: Path, title: str
+) -> Path:
+    """Predicted against true value, one panel per target axis (``units`` one per axis),
+    with the identity line."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from assemblykit._io import atomic_path
+
+    d = len(axes)
+    fig, panels = plt.subplots(1, d, figsize=(3.6 * d, 3.5), squeeze=False)
+    for k, (ax, a, unit) in enumerate(zip(panels[0], axes, units, strict=True)):
+        t, p = true[:, k], pred[:, k]
+        lo, hi = float(min(t.min(), p.min())), float(max(t.max(), p.max()))
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax.plot(t, p, ".", ms=4, alpha=0.7)
+        ax.set_xlabel(f"true {a} [{unit}]")
+        ax.set_ylabel(f"predicted {a} [{unit}]")
+        ax.set_title(f"{a}: MAE {np.abs(p - t).mean():.3g} {unit}", fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    plt.close(fig)
+    return path
+
+
+def write_regression_report(
+    run: Path, doc: dict[str, Any], scatter, histories, cfg: BenchConfig
+) -> None:
+    """report.md/html of a regression bench: the Table-1 and Table-2 analogues of seed 003,
+    a bar chart of MAE with CIs, predicted-vs-true scatters (seed 0), learning curves."""
+    from assemblykit.evaluate import Report
+    from assemblykit.evaluate._plots import plot_accuracy_ci, plot_learning_curves
+
+    models, axes, unit = doc["models"], doc["axes"], doc["physical_unit"]
+    units = doc["target_units"] if len(doc["target_units"]) == len(axes) else ["?"] * len(axes)
+    sfx = f"_{unit}" if unit else ""
+    shown = [unit] * len(axes) if unit else units
+    configs = sorted({m["network_config"] for m in models if m["network_config"]})
+    produced = (
+        f"{cfg.split} split, {cfg.seeds} seed(s), device {cfg.device}"
+        + (", quick" if cfg.quick else "")
+        + (f", network config {'/'.join(configs)}" if configs else "")
+    )
+    rep = Report(f"bench (regression): {cfg.dataset} ({produced})")
+    info = doc["dataset_info"]
+    img = f", images {tuple(info['images'])}" if "images" in info else ""
+    rep.text(
+        f"Dataset {cfg.dataset}: {info['n']} samples{img}; targets {', '.join(axes)}"
+        + (f", scaled; errors in {unit} via meta['target_scale']" if unit else "")
+        + f". Produced by: {produced}."
+    )
+    rep.heading("Position error per axis (seed 003 Table 1 analogue)")
+    heads = ["model"]
+    for a, u in zip(axes, shown, strict=True):
+        heads += [f"{a} max AE [{u}]", f"{a} min AE [{u}]", f"{a} mean AE [{u}]"]
+    rep.table(
+        heads,
+        [
+            [m["spec"]]
+            + [
+                _with_ci(m, f"{s}_{a}{sfx}")
+                for a in axes
+                for s in ("max_abs_error", "min_abs_error", "mae")
+            ]
+            for m in models
+        ],
+        caption=(
+            "test set; AE = absolute error; max / min / mean over the test samples (seed 003 "
+            "Eq. 12-14), each the mean over seeds [95% Student-t CI]"
+        ),
+    )
+    if unit:
+        rep.heading("Position error per axis in the targets' scale")
+        rep.table(
+            ["model"] + [f"{a} {s}" for a in axes for s in ("max AE", "min AE", "mean AE", "RMSE")],
+            [
+                [m["spec"]]
+                + [
+                    _with_ci(m, f"{s}_{a}", 4)
+                    for a in axes
+                    for s in ("max_abs_error", "min_abs_error", "mae", "rmse")
+                ]
+                for m in models
+            ],
+            caption=f"targets as stored ({doc['target_scale'].get('formula', 'scaled')})",
+        )
+    rep.heading("Size and speed (seed 003 Table 2 analogue)")
+    rep.table(
+        ["model", "network config", "params", "params (M)", "response (ms)"]
+        + [f"{a} mean AE [{u}]" for a, u in zip(axes, shown, strict=True)]
+        + ["train mean AE", "fit s", "predict s (test set)"],
+        [
+            [
+                m["spec"],
+                m["network_config"] or "–",
+                None if m["n_parameters"] is None else int(m["n_parameters"]),
+                None if m["n_parameters"] is None else m["n_parameters"] / 1e6,
+                m["response_ms"],
+                *[m[f"mae_{a}{sfx}"] for a in axes],
+                m["train_mean_mae"],
+                m["fit_seconds"],
+                m["predict_seconds"],
+            ]
+            for m in models
+        ],
+        caption=doc["response_time_note"] + "; means over seeds",
+    )
+    key = f"mean_mae{sfx}"
+    rep.figure(
+        plot_accuracy_ci(
+            models, run / "mae_ci.png", metric=key, title=f"{cfg.dataset} ({produced})", xlim=None
+        ),
+        f"test MAE averaged over axes [{'/'.join(dict.fromkeys(shown))}] per model, 95% CI",
+    )
+    rep.heading("Paired tests between models")
+    rep.text(doc["paired_test_note"])
+    rep.table(
+        ["model A", "model B", "test", "mean diff", "p-value"],
+        [
+            [t["a"], t["b"], t["test"], t["mean_difference"], t["p_value"]]
+            for t in doc["paired_tests"]
+        ],
+    )
+    rep.heading("Predicted against true (seed 0 test set)")
+    for i, m in enumerate(models):
+        if m["spec"] not in scatter:
+            continue
+        true, pred = scatter[m["spec"]]
+        p = plot_pred_vs_true(
+            true,
+            pred,
+            axes,
+            shown,
+            run / f"pred_vs_true_{i:02d}.png",
+            f"{m['spec']} ({produced})",
+        )
+        rep.figure(p, f"predicted vs true: {m['spec']}")
+    lc = plot_learning_curves(histories, run / "learning_curves.png")
+    if lc is not None:
+        rep.heading("Learning curves (seed 0)")
+        rep.figure(lc, "training and validation loss per epoch")
+    rep.write(run)
