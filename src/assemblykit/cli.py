@@ -123,7 +123,9 @@ def bench(
     json_out: bool = typer.Option(False, "--json", help="Print the result document as JSON."),
     config: str = typer.Option(None, "--config", help="TOML BenchConfig; flags given override it."),
     protocol: str = typer.Option(
-        "standard", "--protocol", help="standard | peg-ablation | peg-generalisation (seed 001)."
+        "standard",
+        "--protocol",
+        help="standard | teach (seed 004, a `teach record` folder) | peg-ablation | peg-generalisation (seed 001).",
     ),
     moved: list[str] = typer.Option(
         None, "--moved", help="peg-generalisation: a collection with the hole moved (repeatable)."
@@ -168,6 +170,15 @@ def bench(
         _fail(exc)
     if json_out:
         typer.echo(bench_json(doc))
+    elif "survival" in doc:  # the teach protocol
+        from assemblykit.evaluate._report import fmt
+
+        for r in doc["survival"]:
+            typer.echo(
+                f"{r['spec']:40s} seed protocol {fmt(r['seed_protocol_accuracy'])} "
+                f"group-aware {fmt(r['group_aware_accuracy'])} retained {fmt(r['retained'])}"
+            )
+        typer.echo(f"run directory: {doc['run_dir']}")
     elif "rows" in doc:  # a peg protocol
         from assemblykit.evaluate._report import fmt
 

@@ -81,3 +81,18 @@ def test_teach_bench_end_to_end(tmp_path, demos):
         assert 0 <= s["group_aware_accuracy"] <= 1 and s["paired_test"]["n"] == 2
     assert doc["protocols"]["seed"]["leaked_test_fraction"] > 0.5
     assert doc["protocols"]["group"]["leaked_test_fraction"] == 0.0
+
+
+def test_bench_runs_the_teach_protocols_on_a_recording_folder(tmp_path, demos):
+    from assemblykit.cli import app as main_app
+
+    args = ["bench", "--dataset", str(demos), "--protocol", "teach", "--model", "knn-dtw",
+            "--seeds", "2", "--quick", "--out", str(tmp_path)]  # fmt: skip
+    res = CliRunner().invoke(main_app, [*args, "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert set(doc["protocols"]) == {"seed", "group"}
+    (row,) = doc["survival"]
+    assert row["spec"] == "knn-dtw" and 0 <= row["group_aware_accuracy"] <= 1
+    res = CliRunner().invoke(main_app, args)
+    assert res.exit_code == 0 and "retained" in res.output

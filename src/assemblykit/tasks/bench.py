@@ -6,7 +6,10 @@ interrupted run keeps what it finished). Over seeds every score gets its mean an
 Student-t interval; every pair of models gets a paired test on their per-seed test
 accuracies (:func:`assemblykit.evaluate.paired_test`).
 
-Protocols: ``standard`` (below) or the peg protocols of seed 001 (``peg-ablation``,
+Protocols: ``standard`` (below), ``teach`` (seed 004's augment-then-split beside the
+group-aware split on a ``teach record`` folder; :func:`assemblykit.teach.protocol.
+run_teach_bench`, also ``assemblykit teach bench`` with its presets) or the peg protocols of
+seed 001 (``peg-ablation``,
 ``peg-generalisation``; :func:`assemblykit.tasks.peg.run_peg_bench`), which score
 regressors by MAE and classifiers by accuracy on windows of the peg collection.
 
@@ -55,6 +58,7 @@ from assemblykit.registry import MODELS, parse_spec
 
 SPLITS = ("archive", "stratified", "group", "random")
 CLASSIFIER_SPLITS = ("archive", "stratified", "group")
+PROTOCOLS = ("standard", "teach", "peg-ablation", "peg-generalisation")
 REGRESSOR_SPLITS = ("archive", "group", "random")
 #: Response time (seed 003 Table 2): median of this many one-sample predictions ...
 RESPONSE_REPEATS = 20
@@ -104,14 +108,10 @@ class BenchConfig(Config):
     sequences: bool = False
 
     def __post_init__(self) -> None:
-        from assemblykit.tasks.peg import PEG_PROTOCOLS
-
         if not self.models:
             raise ConfigError("bench needs at least one --model")
-        if self.protocol not in ("standard", *PEG_PROTOCOLS):
-            raise ConfigError(
-                f"protocol must be one of {('standard', *PEG_PROTOCOLS)}, got {self.protocol!r}"
-            )
+        if self.protocol not in PROTOCOLS:
+            raise ConfigError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.moved and self.protocol != "peg-generalisation":
             raise ConfigError("--moved datasets are used by --protocol peg-generalisation only")
         for spec in self.models:
@@ -310,6 +310,14 @@ def run_bench(
     ``metrics.json`` in the run directory (whose path is under the ``run_dir`` key)."""
     from assemblykit.evaluate import make_run_dir
 
+    if cfg.protocol == "teach":
+        from assemblykit.teach.protocol import TeachBenchConfig, run_teach_bench
+
+        teach = TeachBenchConfig(
+            data=cfg.dataset, models=list(cfg.models), seeds=cfg.seeds, quick=cfg.quick,
+            device=cfg.device, out=cfg.out, figures=cfg.figures,
+        )  # fmt: skip
+        return run_teach_bench(teach, progress=progress, run_dir=run_dir)
     if cfg.protocol != "standard":
         from assemblykit.tasks.peg import run_peg_bench
 
