@@ -43,11 +43,10 @@ def test_assemble_peg_cli_runs_baselines_and_writes_the_report(tmp_path):
     for name in ("metrics.json", "results.csv", "config.toml", "report.md", "success_vs_time.png",
                  "peak_force.png", "example_forces.png", "example_paths.png"):  # fmt: skip
         assert (run / name).is_file(), name
-    gif = run / "trial0.gif"
-    if gif.exists():  # rendered offscreen (EGL) where a GL context exists
-        from PIL import Image
+    # rendered offscreen (EGL: CPU rendering works on the machines this project targets)
+    from PIL import Image
 
-        assert Image.open(gif).n_frames > 5
+    assert Image.open(run / "trial0.gif").n_frames > 5
 
 
 def test_learned_strategy_without_model_is_a_clear_error(tmp_path):

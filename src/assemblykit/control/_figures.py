@@ -102,9 +102,11 @@ def render_peg_gif(
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from assemblykit.control._gl import offscreen_env
+
     ctx = multiprocessing.get_context("spawn")
     try:
-        with ProcessPoolExecutor(1, mp_context=ctx) as ex:
+        with offscreen_env(), ProcessPoolExecutor(1, mp_context=ctx) as ex:
             return ex.submit(_render_peg_gif, scene_d, params, str(path), every).result()
     except Exception:  # a renderer process that could not start or crashed (no usable GL)
         return None

@@ -7,7 +7,9 @@ loads torch's triton (another LLVM) crashes it, so the trial process never loads
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 
 
 def ensure_offscreen_gl() -> None:
@@ -19,3 +21,25 @@ def ensure_offscreen_gl() -> None:
     if not os.environ.get("DISPLAY") and "MUJOCO_GL" not in os.environ:
         os.environ["MUJOCO_GL"] = "egl"
         os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+
+@contextlib.contextmanager
+def offscreen_env() -> Iterator[None]:
+    """Set ``MUJOCO_GL=egl`` (headless) only while child processes are spawned.
+
+    A spawned renderer inherits the environment at start; it must see the variable before
+    anything in it imports mujoco (unpickling its task imports ``assemblykit.control``,
+    which imports scene modules). This process keeps its own GL choice: the variables are
+    restored on exit.
+    """
+    keys = ("MUJOCO_GL", "PYOPENGL_PLATFORM")
+    saved = {k: os.environ.get(k) for k in keys}
+    ensure_offscreen_gl()
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
