@@ -41,9 +41,6 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from assemblykit.errors import ConfigError
-from assemblykit.sim.iiwa import rotation_error
-
 __all__ = ["N_JOINTS", "Q_HOME", "UR5E", "add_ur5e", "solve_ik"]
 
 N_JOINTS = 6
@@ -201,26 +198,9 @@ def solve_ik(
     ``data.qpos[:6]`` is overwritten (scratch). Raises :class:`ConfigError` if the pose is
     out of reach (squared pose error above ``tol`` in m² + rad² after ``max_iter``).
     """
-    q = np.array(q0, dtype=float)
-    lo, hi = model.jnt_range[:N_JOINTS, 0], model.jnt_range[:N_JOINTS, 1]
-    jacp = np.zeros((3, model.nv))
-    jacr = np.zeros((3, model.nv))
-    err = np.inf
-    for _ in range(max_iter):
-        data.qpos[:N_JOINTS] = q
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        e = np.concatenate(
-            [pos - data.site_xpos[site], rotation_error(mat, data.site_xmat[site].reshape(3, 3))]
-        )
-        err = float(e @ e)
-        if err < tol:
-            return q
-        mujoco.mj_jacSite(model, data, jacp, jacr, site)
-        jac = np.vstack([jacp[:, :N_JOINTS], jacr[:, :N_JOINTS]])
-        dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), e)
-        q = np.clip(q + dq, lo, hi)
-    raise ConfigError(
-        f"inverse kinematics did not reach position {np.round(pos, 4).tolist()} m "
-        f"(squared pose error {err:.2e}); the target is out of reach of the UR5e-like arm"
-    )
+    from assemblykit.sim.iiwa import solve_ik as dls_ik
+
+    return dls_ik(
+        model, data, site, pos, mat, q0, tol=tol, max_iter=max_iter, damping=damping,
+        nullspace_gain=0.0, n_joints=N_JOINTS, arm="UR5e-like arm",
+    )  # fmt: skip

@@ -324,10 +324,13 @@ def solve_ik(
     max_iter: int = 200,
     damping: float = 1e-6,
     nullspace_gain: float = 0.1,
+    n_joints: int = N_JOINTS,
+    arm: str = "arm",
 ) -> np.ndarray:
     """Joint angles that put ``site`` at ``pos`` with orientation ``mat``.
 
-    Damped least squares on the site Jacobian of the model (first 7 dofs), with a null-space
+    Damped least squares on the site Jacobian of the model (first ``n_joints`` dofs: 7 for
+    this arm, 6 for the UR5e-like one of :mod:`assemblykit.sim._ur5e`), with a null-space
     pull towards ``q_rest`` that selects one arm posture out of the redundant family (so
     neighbouring targets get neighbouring solutions).
 
@@ -357,14 +360,15 @@ def solve_ik(
     ConfigError
         If the target is not reached (out of reach or beyond the joint limits).
     """
+    n = int(n_joints)
     q = np.array(q0, dtype=float)
     rest = q.copy() if q_rest is None else np.asarray(q_rest, dtype=float)
-    lo, hi = model.jnt_range[:N_JOINTS, 0], model.jnt_range[:N_JOINTS, 1]
+    lo, hi = model.jnt_range[:n, 0], model.jnt_range[:n, 1]
     jacp = np.zeros((3, model.nv))
     jacr = np.zeros((3, model.nv))
     err = np.inf
     for _ in range(max_iter):
-        data.qpos[:N_JOINTS] = q
+        data.qpos[:n] = q
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         e = np.concatenate(
@@ -374,14 +378,17 @@ def solve_ik(
         if err < tol:
             return q
         mujoco.mj_jacSite(model, data, jacp, jacr, site)
-        jac = np.vstack([jacp[:, :N_JOINTS], jacr[:, :N_JOINTS]])
+        jac = np.vstack([jacp[:, :n], jacr[:, :n]])
         jjt = jac @ jac.T + damping * np.eye(6)
         jpinv = jac.T @ np.linalg.solve(jjt, np.eye(6))
-        dq = jpinv @ e + (np.eye(N_JOINTS) - jpinv @ jac) @ (nullspace_gain * (rest - q))
+        dq = jpinv @ e
+        if nullspace_gain:
+            dq = dq + (np.eye(n) - jpinv @ jac) @ (nullspace_gain * (rest - q))
         q = np.clip(q + dq, lo, hi)
     raise ConfigError(
         f"inverse kinematics did not reach position {np.round(pos, 4).tolist()} m "
-        f"(squared pose error {err:.2e}); the target is out of reach or beyond joint limits"
+        f"(squared pose error {err:.2e}); the target is out of reach of the {arm} or beyond "
+        "its joint limits"
     )
 
 
