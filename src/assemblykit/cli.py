@@ -223,7 +223,15 @@ def train(
     from assemblykit.tasks.train import train_model
 
     try:
-        summary = train_model(dataset, model, out, seed=seed, quick=quick, device=device)
+        from assemblykit.registry import MODELS, parse_spec
+
+        if MODELS.get(parse_spec(model)[0]).tags.get("input") == "images":
+            # an image aligner (seed 003): its directory drives `assemble mpcc --model`
+            from assemblykit.control.mpcc import train_mpcc_aligner
+
+            summary = train_mpcc_aligner(dataset, model, out, quick=quick, seed=seed, device=device)
+        else:
+            summary = train_model(dataset, model, out, seed=seed, quick=quick, device=device)
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
     typer.echo(json.dumps(summary, indent=2))

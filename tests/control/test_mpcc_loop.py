@@ -167,3 +167,20 @@ def test_assemble_mpcc_cli_runs_every_strategy_and_writes_the_run(tmp_path):
     for f in ("config.toml", "results.csv", "report.md", "success_vs_attempts.png",
               "alignment_error.png", "vision_panel.png", "alignment.json"):  # fmt: skip
         assert (run_dir / f).is_file(), f
+
+
+def test_train_cli_fits_an_image_aligner_for_assemble_mpcc(tmp_path):
+    from typer.testing import CliRunner
+
+    from assemblykit.cli import app as main_app
+    from assemblykit.sim.mpcc import simulate_mpcc
+
+    cfg = MpccConfig(n_episodes=3, samples_per_episode=4, height=32, width=32)
+    simulate_mpcc(cfg, tmp_path / "d.h5", progress=False, verbose=False)
+    spec = "dsnn-resnet50-fc:config=tiny,max_epochs=1,pretrain_epochs=0,batch_size=4"
+    res = CliRunner().invoke(main_app, ["train", "--dataset", str(tmp_path / "d.h5"),
+                                        "--model", spec, "--out", str(tmp_path / "al"),
+                                        "--quick", "--device", "cpu"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    info = json.loads((tmp_path / "al" / "aligner.json").read_text())
+    assert info["spec"] == spec and len(info["test_mae_mm"]) == 2
