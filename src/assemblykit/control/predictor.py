@@ -242,10 +242,37 @@ class Predictor:
             raise FormatError(f"{path}: not valid JSON ({exc})") from None
         if not isinstance(doc, dict) or doc.get("format") != "assemblykit-predictor":
             raise FormatError(f"{path}: field 'format' must be 'assemblykit-predictor'")
-        for key, kind in (("kind", str), ("channels", list), ("window", int)):
-            if not isinstance(doc.get(key), kind):
-                raise FormatError(f"{path}: field {key!r} must be a {kind.__name__}")
-        mdir = directory / str(doc.get("model_dir", MODEL_DIR))
+        if doc.get("kind") not in KINDS:
+            raise FormatError(
+                f"{path}: field 'kind' must be one of {KINDS}, got {doc.get('kind')!r}"
+            )
+        w = doc.get("window")
+        if isinstance(w, bool) or not isinstance(w, int) or w < 1:
+            raise FormatError(f"{path}: field 'window' must be an int >= 1, got {w!r}")
+        for key, required in (("channels", True), ("class_names", False),
+                              ("target_names", False), ("target_units", False)):  # fmt: skip
+            v = doc.get(key, None if required else [])
+            if (
+                not isinstance(v, list)
+                or not all(isinstance(c, str) for c in v)
+                or (required and not v)
+            ):
+                raise FormatError(f"{path}: field {key!r} must be a list of strings, got {v!r}")
+        if not isinstance(doc.get("info", {}), dict):
+            raise FormatError(f"{path}: field 'info' must be an object, got {doc.get('info')!r}")
+        mname = doc.get("model_dir", MODEL_DIR)
+        if (
+            not isinstance(mname, str)
+            or not mname
+            or Path(mname).is_absolute()
+            or ".." in Path(mname).parts
+        ):
+            raise FormatError(
+                f"{path}: field 'model_dir' must be a relative folder name, got {mname!r}"
+            )
+        mdir = directory / mname
+        if not mdir.is_dir():
+            raise FormatError(f"{path}: field 'model_dir' names {mdir}, which is not a folder")
         try:
             mkind = json.loads((mdir / "model.json").read_text(encoding="utf-8")).get("kind")
         except (OSError, json.JSONDecodeError, UnicodeDecodeError):

@@ -143,11 +143,11 @@ def load_dataset(path: str | Path) -> Dataset:
         header = _read_header(f, path)
         kwargs: dict[str, Any] = {k: header[k] for k in _HEADER_FIELDS}
         for name in header["fields"]:
-            if name not in f:
-                raise FormatError(f"{path}: field {name!r} is listed in the header but missing")
-            try:
+            try:  # a corrupted group index fails already in the membership test
+                if name not in f:
+                    raise FormatError(f"{path}: field {name!r} is listed in the header but missing")
                 value = f[name][()]
-            except (OSError, RuntimeError) as exc:
+            except (OSError, RuntimeError, KeyError) as exc:
                 raise FormatError(
                     f"{path}: field {name!r} cannot be read ({exc}); truncated?"
                 ) from None
