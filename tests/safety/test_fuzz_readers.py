@@ -352,24 +352,20 @@ def test_peg_from_dict_with_junk_value(key, value):
     _peg_from_dict(key, value)
 
 
-def _bug(reason):
-    return pytest.mark.xfail(strict=True, reason=reason)
-
-
 @pytest.mark.parametrize(
     ("key", "value"),
     [
-        pytest.param("positions_mm", -1, marks=_bug("TypeError: 'int' object is not iterable")),
-        pytest.param("positions_mm", [1], marks=_bug("TypeError from tuple(tuple(p) ...)")),
-        pytest.param("hold_ms", 10**20, marks=_bug("int beyond int64: TypeError from np.isfinite")),
-        pytest.param("sensor_noise", "x", marks=_bug("non-bool silently accepted")),
-        pytest.param("sensor_noise", None, marks=_bug("None silently accepted")),
-        pytest.param("posture_kp", None, marks=_bug("TypeError from ArmGains")),
-        pytest.param("posture_kp", ":", marks=_bug("ValueError: could not convert string")),
-        pytest.param("posture_kd", "", marks=_bug("ConfigError names ArmGains.kd, not posture_kd")),
+        ("positions_mm", -1),
+        ("positions_mm", [1]),
+        ("hold_ms", 10**20),
+        ("sensor_noise", "x"),
+        ("sensor_noise", None),
+        ("posture_kp", None),
+        ("posture_kp", ":"),
+        ("posture_kd", ""),
     ],
 )
-def test_peg_from_dict_known_bugs(key, value):
+def test_peg_from_dict_cases_the_fuzzer_found(key, value):
     _peg_from_dict(key, value)
 
 

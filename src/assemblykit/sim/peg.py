@@ -280,8 +280,12 @@ class PegConfig:
     def __post_init__(self) -> None:
         def positive(name: str, upper: float | None = None) -> None:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise ConfigError(f"PegConfig.{name} must be a number, got {v!r}")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(float(v) if abs(v) < 1e300 else math.inf)
+            ):
+                raise ConfigError(f"PegConfig.{name} must be a finite number, got {v!r}")
             if not v > 0 or (upper is not None and v > upper):
                 rng = f"in (0, {upper}]" if upper is not None else "> 0"
                 raise ConfigError(f"PegConfig.{name} must be {rng}, got {v!r}")
@@ -366,10 +370,14 @@ class PegConfig:
             ) from None
         if len(self.hole_xyz_m) != 3:
             raise ConfigError(f"PegConfig.hole_xyz_m must be 3 numbers, got {self.hole_xyz_m!r}")
+        if not isinstance(self.sensor_noise, bool):
+            raise ConfigError(
+                f"PegConfig.sensor_noise must be true or false, got {self.sensor_noise!r}"
+            )
         if self.positions_mm is not None:
             try:
                 pos = tuple((float(x), float(y)) for x, y in self.positions_mm)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise ConfigError(
                     "PegConfig.positions_mm must be a list of (x, y) pairs in mm, got "
                     f"{self.positions_mm!r}"
@@ -377,6 +385,16 @@ class PegConfig:
             if not pos:
                 raise ConfigError("PegConfig.positions_mm must not be empty")
             self.positions_mm = pos
+        for name in ("posture_kp", "posture_kd"):
+            try:
+                v = tuple(float(x) for x in getattr(self, name))
+            except (TypeError, ValueError, OverflowError):
+                v = ()
+            if len(v) != N_JOINTS or not all(math.isfinite(x) and x >= 0 for x in v):
+                raise ConfigError(
+                    f"PegConfig.{name} must be {N_JOINTS} numbers >= 0, got {getattr(self, name)!r}"
+                )
+            setattr(self, name, v)
         gains = ArmGains(kp=self.posture_kp, kd=self.posture_kd)
         self.posture_kp, self.posture_kd = gains.kp, gains.kd
         for name in ("cart_stiffness", "cart_damping"):
@@ -456,8 +474,10 @@ class PegConfig:
         ):
             if k in d and isinstance(d[k], list):
                 d[k] = tuple(d[k])
-        if d.get("positions_mm") is not None:
-            d["positions_mm"] = tuple(tuple(p) for p in d["positions_mm"])
+        if isinstance(d.get("positions_mm"), list):  # TOML/JSON lists; __post_init__ checks
+            d["positions_mm"] = tuple(
+                tuple(p) if isinstance(p, list) else p for p in d["positions_mm"]
+            )
         return cls(**d)
 
     @classmethod
