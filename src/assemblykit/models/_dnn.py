@@ -520,35 +520,9 @@ def save_regressor(estimator: DNNRegressor, directory: str | os.PathLike) -> Pat
 
 def load_regressor(directory: str | os.PathLike) -> DNNRegressor:
     """Load a regressor saved by :func:`save_regressor` (no code is run from the files)."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
-    directory = Path(directory)
-    path = directory / _persist.CONFIG_FILE
-    try:
-        config = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FormatError(f"{path}: missing; a saved model directory holds model.json") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(config, dict) or config.get("kind") != REGRESSOR_KIND:
-        raise FormatError(f"{path}: field 'kind' must be {REGRESSOR_KIND!r}")
-    for field, kind in (("name", str), ("params", dict), ("sha256", str), ("n_outputs", int)):
-        if not isinstance(config.get(field), kind):
-            raise FormatError(f"{path}: field {field!r} must be a {kind.__name__}")
-    weights = directory / _persist.WEIGHTS_FILE
-    if not weights.is_file():
-        raise FormatError(f"{weights}: missing (named in {path})")
-    if _persist._sha256(weights) != config["sha256"]:
-        raise FormatError(f"{weights}: SHA-256 does not match field 'sha256' of {path}")
-    params = {k: _persist._from_json(v) for k, v in config["params"].items()}
-    est = MODELS.create(config["name"], **params)
-    if not isinstance(est, DNNRegressor):
-        raise FormatError(f"{path}: model {config['name']!r} is not a DNN regressor")
-    try:
-        state = load_file(str(weights))
-    except (SafetensorError, OSError) as exc:
-        raise FormatError(f"{weights}: not a safetensors file ({exc})") from None
+    config, est, state, weights = _persist.read_torch_dir(
+        Path(directory), REGRESSOR_KIND, {"n_outputs": int}, DNNRegressor, "a DNN regressor"
+    )
     try:
         return est.restore(
             config["n_channels"], config["n_timepoints"], config["n_outputs"], state,

@@ -201,6 +201,49 @@ def _read_config(directory: Path) -> dict[str, Any]:
     return config
 
 
+def read_torch_dir(
+    directory: Path, kind: str, fields: dict[str, type], model_class: type, what: str
+) -> tuple[dict[str, Any], Any, dict[str, Any], Path]:
+    """Checked parts of a network directory written by a family's own saver.
+
+    Reads ``model.json`` (its ``kind`` must be ``kind``; ``name``, ``params`` and ``sha256``
+    plus ``fields`` must have their types), verifies the weights' SHA-256, creates the
+    registered estimator (it must be a ``model_class``, described as ``what``) and loads the
+    safetensors state. Returns ``(config, estimator, state, weights_path)``.
+    """
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    from assemblykit.registry import MODELS
+
+    path = directory / CONFIG_FILE
+    try:
+        config = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FormatError(f"{path}: missing; a saved model directory holds {CONFIG_FILE}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FormatError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(config, dict) or config.get("kind") != kind:
+        raise FormatError(f"{path}: field 'kind' must be {kind!r}")
+    for field, typ in {"name": str, "params": dict, "sha256": str, **fields}.items():
+        if not isinstance(config.get(field), typ):
+            raise FormatError(f"{path}: field {field!r} must be a {typ.__name__}")
+    weights = directory / WEIGHTS_FILE
+    if not weights.is_file():
+        raise FormatError(f"{weights}: missing (named in {path})")
+    if _sha256(weights) != config["sha256"]:
+        raise FormatError(f"{weights}: SHA-256 does not match field 'sha256' of {path}")
+    params = {k: _from_json(v) for k, v in config["params"].items()}
+    est = MODELS.create(config["name"], **params)
+    if not isinstance(est, model_class):
+        raise FormatError(f"{path}: model {config['name']!r} is not {what}")
+    try:
+        state = load_file(str(weights))
+    except (SafetensorError, OSError) as exc:
+        raise FormatError(f"{weights}: not a safetensors file ({exc})") from None
+    return config, est, state, weights
+
+
 def _classes(config: dict[str, Any]) -> np.ndarray:
     dtype = np.dtype(config["classes_dtype"])
     if dtype.kind == "O":

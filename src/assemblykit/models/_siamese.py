@@ -1102,39 +1102,10 @@ def save_siamese(estimator: DSNNRegressor, directory: str | os.PathLike) -> Path
 
 def load_siamese(directory: str | os.PathLike) -> DSNNRegressor:
     """Load a model saved by :func:`save_siamese` (no code is run from the files)."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
-    directory = Path(directory)
-    path = directory / _persist.CONFIG_FILE
-    try:
-        config = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FormatError(f"{path}: missing; a saved model directory holds model.json") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(config, dict) or config.get("kind") != SAVED_KIND:
-        raise FormatError(f"{path}: field 'kind' must be {SAVED_KIND!r}")
-    fields = {
-        "name": str, "params": dict, "sha256": str, "n_cameras": int, "n_outputs": int,
-        "image_shape": list,
-    }  # fmt: skip
-    for field, kind in fields.items():
-        if not isinstance(config.get(field), kind):
-            raise FormatError(f"{path}: field {field!r} must be a {kind.__name__}")
-    weights = directory / _persist.WEIGHTS_FILE
-    if not weights.is_file():
-        raise FormatError(f"{weights}: missing (named in {path})")
-    if _persist._sha256(weights) != config["sha256"]:
-        raise FormatError(f"{weights}: SHA-256 does not match field 'sha256' of {path}")
-    params = {k: _persist._from_json(v) for k, v in config["params"].items()}
-    est = MODELS.create(config["name"], **params)
-    if not isinstance(est, DSNNRegressor):
-        raise FormatError(f"{path}: model {config['name']!r} is not a Siamese aligner")
-    try:
-        state = load_file(str(weights))
-    except (SafetensorError, OSError) as exc:
-        raise FormatError(f"{weights}: not a safetensors file ({exc})") from None
+    fields = {"n_cameras": int, "n_outputs": int, "image_shape": list}
+    config, est, state, weights = _persist.read_torch_dir(
+        Path(directory), SAVED_KIND, fields, DSNNRegressor, "a Siamese aligner"
+    )
     try:
         return est.restore(
             config["n_cameras"], config["n_outputs"], tuple(config["image_shape"]), state,
