@@ -46,10 +46,15 @@ def plot_accuracy_ci(
     y = np.arange(len(rows))
     means = np.array([r[metric] if r[metric] is not None else np.nan for r in rows], dtype=float)
     lo = [r.get(f"{metric}_ci95") for r in rows]
-    err = np.array(
-        [[m - c[0], c[1] - m] if c else [0, 0] for m, c in zip(means, lo, strict=True)]
-    ).T
-    ax.barh(y, means, xerr=err, color="#4c72b0", alpha=0.8, capsize=4)
+    ax.barh(y, means, color="#4c72b0", alpha=0.8)
+    # CI whiskers drawn by hand: matplotlib's xerr on a single bar (a (2, 1) array) trips
+    # a NumPy deprecation inside matplotlib.cbook
+    ci = [(i, c) for i, c in enumerate(lo) if c]
+    if ci:
+        yi = np.array([i for i, _ in ci], dtype=float)
+        lo_hi = np.array([c for _, c in ci], dtype=float)
+        ax.hlines(yi, lo_hi[:, 0], lo_hi[:, 1], color="k", lw=1.2)
+        ax.plot(lo_hi.ravel(), np.repeat(yi, 2), "k|", ms=10)
     for i, r in enumerate(rows):
         vals = r.get(f"{metric}_per_seed") or []
         ax.plot(vals, [i] * len(vals), "k.", ms=4)
