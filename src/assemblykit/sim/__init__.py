@@ -5,6 +5,7 @@ Importing this package registers its scenes in :data:`assemblykit.registry.SCENE
 
 from assemblykit.sim import (
     btb,  # noqa: F401  (registers the "btb" scene)
+    caec,  # noqa: F401  (registers the "caec" scene)
     mpcc,  # noqa: F401  (registers the "mpcc" scene)
     peg,  # noqa: F401  (registers the "peg" scene)
 )

@@ -186,3 +186,39 @@ def mpcc(
         f"{workers} worker(s))"
     )
     typer.echo(f"mpcc: config {cfg_path}; figure {fig}")
+
+
+@app.command("caec")
+def caec(
+    out: Path = typer.Option(
+        Path("data/caec.h5"), "--out", help="HDF5 dataset of visuo-tactile sequences (resumable)."
+    ),
+    quick: bool = typer.Option(
+        False, "--quick", help="Small run: 4 episodes x 8 samples at 64 x 64."
+    ),
+    workers: int = typer.Option(1, "--workers", min=1, help="Rendering processes."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML file with CaecConfig fields."),
+    progress: bool = typer.Option(True, "--progress/--no-progress"),
+) -> None:
+    """Circular aviation connector with tactile fingers (seed 002 §4.2): 6-DoF sequences."""
+    from assemblykit.sim.caec import CaecConfig, plot_caec_samples, simulate_caec
+
+    cfg = _resolve_config(CaecConfig, quick, config, seed)
+    typer.echo(
+        f"caec: {cfg.n_samples} samples ({cfg.n_episodes} episodes x {cfg.samples_per_episode}), "
+        f"{cfg.connector} connector, {cfg.height}x{cfg.width} images, "
+        f"{cfg.tactile_window} taxel samples at 125 Hz -> {out}"
+    )
+    ds = simulate_caec(cfg, out, workers=workers, progress=progress)
+    cfg_path = _write_config(cfg.to_dict(), out)
+    fig = plot_caec_samples(ds, out.with_suffix(".png"))
+    m = ds.meta
+    typer.echo(
+        f"caec: {len(ds)} samples, images {tuple(ds.images.shape[1:])}, X {tuple(ds.X.shape[1:])} "
+        f"in {m['wall_seconds']:.1f} s wall; {m['frames_per_second']:.1f} frames/s "
+        f"({m['frames_rendered']} rendered now, {workers} worker(s))"
+    )
+    typer.echo(
+        f"caec: config {cfg_path}; figures {fig}, {fig.with_name(fig.stem + '_tactile.png')}"
+    )

@@ -559,7 +559,11 @@ def _add_female_visual(body, prefix: str) -> None:
         )
 
 
-def _build_spec(cfg: MpccConfig) -> mujoco.MjSpec:
+def _build_spec(cfg: MpccConfig, *, grasp: Any = None) -> mujoco.MjSpec:
+    """The scene's spec. ``grasp``, if given, replaces the rigid grasp: it is called as
+    ``grasp(spec, tool, female)`` after the female body is built (attached to ``tool`` at
+    the TCP) and adds the fingers and the female's joints itself (used by
+    :mod:`assemblykit.sim.caec`); without it the visual fingers of this module are added."""
     mm = 1e-3
     p = cfg.params
     spec = mujoco.MjSpec()
@@ -733,7 +737,7 @@ def _build_spec(cfg: MpccConfig) -> mujoco.MjSpec:
         mass=0.9,
     )
     female_top = TOOL_TCP_Z - FEMALE_LENGTH
-    for side in (-1, 1):  # fingers closed on the rear body (Ø18 mm)
+    for side in (-1, 1) if grasp is None else ():  # fingers closed on the rear body (Ø18 mm)
         tool.add_geom(
             name=f"finger{'LR'[side > 0]}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -777,6 +781,8 @@ def _build_spec(cfg: MpccConfig) -> mujoco.MjSpec:
                 rgba=[0.2, 0.2, 0.9, 1],
                 **contact,
             )
+    if grasp is not None:
+        grasp(spec, tool, female)
     ring = female.add_body(name="coupling_ring", gravcomp=1.0)
     ring.add_joint(
         name="ring",
@@ -881,7 +887,7 @@ class MpccScene:
             raise ConfigError(f"MpccScene needs an MpccConfig, got {type(cfg).__name__}")
         self.config = cfg
         self.params = cfg.params
-        self.model = _build_spec(cfg).compile()
+        self.model = self._spec().compile()
         self.data = mujoco.MjData(self.model)
         self._ik_data = mujoco.MjData(self.model)
         m = self.model
@@ -918,6 +924,10 @@ class MpccScene:
         if episode is not None:
             self.randomise(episode)
         self.teleport_tcp(self.aligned_tcp())
+
+    def _spec(self) -> mujoco.MjSpec:
+        """The spec this scene compiles (subclasses may pass a ``grasp`` to the builder)."""
+        return _build_spec(self.config)
 
     # ---- randomisation -------------------------------------------------------------------
     def randomise(self, episode: int) -> EpisodeDraw:
