@@ -10,15 +10,32 @@ Layout of a file::
 
 Loading never executes code from the file: only arrays and a JSON header are read.
 A whole-file write goes to a temporary name in the same folder and is renamed into place,
-so a crash never leaves a partial file under the final name. :class:`DatasetWriter`
-appends batches to ``<path>.partial`` and renames it on :meth:`DatasetWriter.close`; a
-writer opened on a path whose ``.partial`` exists resumes it.
+so a crash never leaves a partial file under the final name.
+
+:class:`DatasetWriter` appends batches crash-safely. HDF5 itself is not: a process killed
+(SIGKILL, power loss) while it extends a dataset can leave a file whose metadata no reader
+can open. So an unfinished recording is a folder ``<path>.partial/`` of small files, each
+written whole to a temporary name, fsync'ed and renamed into place::
+
+    <path>.partial/header.json     the header (names, units, meta, fields, shapes)
+    <path>.partial/000000.h5       one appended batch: its per-sample fields and /_keys
+    <path>.partial/000001.h5       ...
+
+A rename is atomic, so a kill at any instant leaves only whole segments plus, at most, one
+``.*.tmp-*`` file: that torn tail is detected by its name and deleted when the writer is
+opened again, and the batch it held is recomputed. :meth:`DatasetWriter.close` streams the
+segments in order into one HDF5 file (again through a temporary name and a rename), then
+renames the folder away and deletes it (a kill at any step leaves either the whole
+folder, which a rerun joins again, or the final file). :func:`load_dataset` reads a ``.partial`` folder as well as a file. A
+``.partial`` *file* of the older one-file layout is resumed too (it becomes segment 0).
 """
 
 from __future__ import annotations
 
+import glob
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +82,9 @@ def _header(ds: Dataset) -> dict[str, Any]:
     return h
 
 
-def _create_field(f, name: str, value: np.ndarray, extendable: bool) -> None:
+def _create_field(
+    f, name: str, value: np.ndarray, extendable: bool, n_rows: int | None = None
+) -> None:
     _h5py()
     if value.dtype.kind in "US":
         data = value.astype(object)
@@ -73,7 +92,8 @@ def _create_field(f, name: str, value: np.ndarray, extendable: bool) -> None:
     else:
         data, dtype = value, value.dtype
     per_sample = int(np.prod(value.shape[1:], dtype=np.int64)) * max(value.dtype.itemsize, 1)
-    rows = int(max(1, min(len(value) or 1, (1 << 20) // max(per_sample, 1))))
+    n = len(value) if n_rows is None else n_rows
+    rows = int(max(1, min(n or 1, (1 << 20) // max(per_sample, 1))))
     kwargs: dict[str, Any] = {"dtype": dtype, "chunks": (rows, *value.shape[1:])}
     if dtype is not _STR:
         kwargs.update(compression="gzip", compression_opts=4, shuffle=True)
@@ -136,8 +156,11 @@ def _read_header(f, path: Path) -> dict[str, Any]:
 
 
 def load_dataset(path: str | Path) -> Dataset:
-    """Read a Dataset from an HDF5 file written by :func:`save_dataset`/:class:`DatasetWriter`."""
+    """Read a Dataset from an HDF5 file written by :func:`save_dataset`/:class:`DatasetWriter`
+    (or from the ``.partial`` folder of an unfinished :class:`DatasetWriter`)."""
     path = Path(path)
+    if path.is_dir():
+        return _load_partial_dir(path)
     f = _open_checked(path)
     with f:
         header = _read_header(f, path)
@@ -164,13 +187,92 @@ def load_dataset(path: str | Path) -> Dataset:
         raise FormatError(f"{path}: {exc}") from None
 
 
-class DatasetWriter:
-    """Append batches of samples to an HDF5 dataset as a recorder produces them.
+_HEADER_JSON = "header.json"
 
-    Batches go to ``<path>.partial`` and are flushed after each :meth:`append`; the file is
-    renamed to ``path`` on :meth:`close`. Opening a writer on a path whose ``.partial``
-    exists resumes it: :attr:`done_keys` says which batches (episodes) are already there,
-    so a recorder skips them.
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _segments(folder: Path) -> list[Path]:
+    """Whole segments of a ``.partial`` folder, in append order."""
+    return sorted(p for p in folder.glob("[0-9]*.h5") if p.stem.isdigit())
+
+
+def _read_dir_header(folder: Path) -> dict[str, Any] | None:
+    path = folder / _HEADER_JSON
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if doc.get("format") != FORMAT:
+            raise ValueError("attribute 'format' is missing")
+        header = doc["header"]
+        for k in ("fields", *_HEADER_FIELDS):
+            header[k]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise FormatError(f"{path}: corrupt header of an unfinished recording ({exc})") from None
+    if int(doc.get("version", -1)) > VERSION:
+        raise FormatError(f"{path}: written by a newer assemblykit; upgrade assemblykit")
+    return header
+
+
+def _segment_keys(f) -> list[str]:
+    keys = f["_keys"][()] if "_keys" in f else []
+    return [k.decode() if isinstance(k, bytes) else str(k) for k in keys]
+
+
+def _read_segment(path: Path, fields: list[str]) -> tuple[dict[str, np.ndarray], list[str]]:
+    h5py = _h5py()
+    try:
+        with h5py.File(path, "r") as f:
+            arrays = {name: f[name][()] for name in fields}
+            keys = _segment_keys(f)
+    except (OSError, KeyError, RuntimeError) as exc:
+        raise FormatError(
+            f"{path}: segment of an unfinished recording cannot be read ({exc}); delete it "
+            "and rerun to record its batch again"
+        ) from None
+    return arrays, keys
+
+
+def _load_partial_dir(folder: Path) -> Dataset:
+    header = _read_dir_header(folder)
+    if header is None:
+        raise FormatError(f"{folder}: not an unfinished assemblykit recording (no {_HEADER_JSON})")
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in header["fields"]}
+    for seg in _segments(folder):
+        arrays, _ = _read_segment(seg, header["fields"])
+        for name, value in arrays.items():
+            parts[name].append(value)
+    kwargs: dict[str, Any] = {k: header[k] for k in _HEADER_FIELDS}
+    for name, values in parts.items():
+        if not values:  # nothing recorded yet: an empty dataset of the header's shapes
+            shape = header.get("shapes", {}).get(name, [])
+            values = [np.zeros((0, *shape), dtype=header.get("dtypes", {}).get(name, "f4"))]
+        value = np.concatenate(values)
+        if value.dtype == object:
+            value = np.array([v.decode() if isinstance(v, bytes) else v for v in value], dtype=str)
+        kwargs[name] = value
+    try:
+        return Dataset(**kwargs)
+    except DataError as exc:
+        raise FormatError(f"{folder}: {exc}") from None
+
+
+class DatasetWriter:
+    """Append batches of samples to an HDF5 dataset as a recorder produces them; crash-safe.
+
+    Each :meth:`append` writes one segment file into the folder ``<path>.partial/`` (to a
+    temporary name, fsync'ed, then renamed: a kill at any instant leaves whole segments
+    only; a torn temporary file is deleted on the next open). :meth:`close` joins the
+    segments into ``path``. Opening a writer on a path whose ``.partial`` exists resumes
+    it: :attr:`done_keys` says which batches (episodes) are already there, so a recorder
+    skips them.
 
     Parameters
     ----------
@@ -182,42 +284,79 @@ class DatasetWriter:
     """
 
     def __init__(self, path: str | Path, template: Dataset):
-        h5py = _h5py()
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
         self._header = _header(template)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.partial.exists():
-            self._f = _open_checked(self.partial, "a")
-            old = _read_header(self._f, self.partial)
+        if self.partial.is_file():
+            self._adopt_file()
+        self.partial.mkdir(exist_ok=True)
+        for torn in self.partial.glob(".*.tmp-*"):
+            torn.unlink()  # a batch whose write a kill interrupted: recomputed
+        for stale in self.path.parent.glob(f".{glob.escape(self.path.name)}.tmp-*"):
+            stale.unlink()  # a join (close) that a kill interrupted: joined again
+        for stale in self.path.parent.glob(f"{glob.escape(self.partial.name)}.done-*"):
+            shutil.rmtree(stale, ignore_errors=True)  # a delete a kill interrupted
+        old = _read_dir_header(self.partial)
+        if old is None:
+            doc = {"format": FORMAT, "version": VERSION, "header": self._header}
+            tmp = self.partial / f".{_HEADER_JSON}.tmp-{os.getpid()}"
+            tmp.write_text(json.dumps(doc), encoding="utf-8")
+            _fsync(tmp)
+            os.replace(tmp, self.partial / _HEADER_JSON)
+        else:
             for k in ("fields", "class_names", "channel_names", "target_names", "shapes"):
                 if old.get(k) != self._header.get(k):
-                    self._f.close()
                     raise FormatError(
                         f"{self.partial}: cannot resume, its {k} {old.get(k)} differs from "
                         f"{self._header.get(k)}; delete it to start again"
                     )
-            keys = self._f["_keys"][()] if "_keys" in self._f else []
-            self.done_keys = {k.decode() if isinstance(k, bytes) else str(k) for k in keys}
-        else:
-            self._f = h5py.File(self.partial, "w")
-            self._f.attrs["format"] = FORMAT
-            self._f.attrs["version"] = VERSION
-            self._f.attrs["header"] = json.dumps(self._header)
-            self.done_keys = set()
+        self.done_keys: set[str] = set()
+        self._n = 0
+        self._next = 0
+        h5py = _h5py()
+        for seg in _segments(self.partial):
+            try:
+                with h5py.File(seg, "r") as f:
+                    self._n += int(f["X"].shape[0]) if "X" in f else 0
+                    self.done_keys.update(_segment_keys(f))
+            except (OSError, KeyError, RuntimeError) as exc:
+                raise FormatError(
+                    f"{seg}: segment of an unfinished recording cannot be read ({exc}); "
+                    "delete it and rerun to record its batch again"
+                ) from None
+            self._next = max(self._next, int(seg.stem) + 1)
+        self._open = True
+
+    def _adopt_file(self) -> None:
+        """Resume a ``.partial`` file of the one-file layout: it becomes segment 0."""
+        f = _open_checked(self.partial)
+        with f:
+            old = _read_header(f, self.partial)
+        moved = self.partial.with_name(self.partial.name + ".adopt")
+        os.replace(self.partial, moved)
+        self.partial.mkdir()
+        doc = {"format": FORMAT, "version": VERSION, "header": old}
+        (self.partial / _HEADER_JSON).write_text(json.dumps(doc), encoding="utf-8")
+        os.replace(moved, self.partial / "000000.h5")
 
     def __enter__(self) -> DatasetWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        # On error or interrupt keep the partial file so the run can resume.
+        # On error or interrupt keep the partial folder so the run can resume.
         self.close(finalize=exc_type is None)
 
     def __len__(self) -> int:
-        return int(self._f["X"].shape[0]) if "X" in self._f else 0
+        return self._n
 
     def append(self, batch: Dataset, key: str | None = None) -> None:
-        """Append the samples of ``batch`` (same fields as the template) under ``key``."""
+        """Append the samples of ``batch`` (same fields as the template) under ``key``.
+
+        The batch is on disk (one whole segment) when this returns.
+        """
+        if not self._open:
+            raise DataError(f"{self.path}: writer is closed")
         if key is not None and key in self.done_keys:
             return
         for name in self._header["fields"]:
@@ -230,37 +369,96 @@ class DatasetWriter:
                     f"batch field {name!r} has per-sample shape {list(value.shape[1:])}, "
                     f"expected {self._header['shapes'][name]}"
                 )
-        for name in self._header["fields"]:
-            value = getattr(batch, name)
-            if name not in self._f:
-                _create_field(self._f, name, value, extendable=True)
-            else:
-                d = self._f[name]
-                n0 = d.shape[0]
-                d.resize(n0 + len(value), axis=0)
-                d[n0:] = value.astype(object) if value.dtype.kind in "US" else value
+        h5py = _h5py()
+        final = self.partial / f"{self._next:06d}.h5"
+        tmp = self.partial / f".{final.name}.tmp-{os.getpid()}"
+        try:
+            with h5py.File(tmp, "w") as f:
+                for name in self._header["fields"]:  # uncompressed: joined on close
+                    value = getattr(batch, name)
+                    data = value.astype(object) if value.dtype.kind in "US" else value
+                    f.create_dataset(name, data=data, dtype=_STR if data is not value else None)
+                keys = [] if key is None else [key]
+                f.create_dataset("_keys", data=np.array(keys, dtype=object), dtype=_STR)
+            _fsync(tmp)
+            os.replace(tmp, final)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        self._next += 1
+        self._n += len(batch)
         if key is not None:
-            k = np.array([key], dtype=object)
-            if "_keys" not in self._f:
-                self._f.create_dataset("_keys", data=k, dtype=_STR, maxshape=(None,), chunks=(256,))
-            else:
-                d = self._f["_keys"]
-                d.resize(d.shape[0] + 1, axis=0)
-                d[-1] = key
             self.done_keys.add(key)
-        self._f.flush()
 
     def close(self, finalize: bool = True) -> Path | None:
-        """Close; with ``finalize`` rename the partial file to the final name."""
-        if self._f is None:
+        """Close; with ``finalize`` join the segments into the final file (atomically) and
+        remove the ``.partial`` folder."""
+        if not self._open:
             return self.path if finalize else None
-        empty = "X" not in self._f
-        self._f.close()
-        self._f = None
-        if finalize:
-            if empty:
-                self.partial.unlink()
-                raise DataError(f"{self.path}: nothing was appended; no file written")
-            os.replace(self.partial, self.path)
-            return self.path
-        return None
+        self._open = False
+        if not finalize:
+            return None
+        segments = _segments(self.partial)
+        if not segments or self._n == 0 and not self.done_keys:
+            shutil.rmtree(self.partial)
+            raise DataError(f"{self.path}: nothing was appended; no file written")
+        self._join(segments)
+        # rename, then delete: a kill while deleting leaves no half-emptied .partial that
+        # a rerun would take for an unfinished recording
+        trash = self.partial.with_name(f"{self.partial.name}.done-{os.getpid()}")
+        os.replace(self.partial, trash)
+        shutil.rmtree(trash)
+        return self.path
+
+    def _join(self, segments: list[Path], buffer_bytes: int = 64 << 20) -> None:
+        """Stream the segments, in order, into one file: read into memory up to
+        ``buffer_bytes`` at a time, each block one write per field."""
+        h5py = _h5py()
+        header = _read_dir_header(self.partial) or self._header
+        fields = header["fields"]
+        tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
+        keys: list[str] = []
+        block: dict[str, list[np.ndarray]] = {name: [] for name in fields}
+        size = 0
+
+        def flush(f) -> None:
+            for name in fields:
+                if not block[name]:
+                    continue
+                value = np.concatenate(block[name])
+                block[name] = []
+                if value.dtype == object:
+                    value = np.array(
+                        [v.decode() if isinstance(v, bytes) else v for v in value], dtype=str
+                    )
+                if name not in f:
+                    _create_field(f, name, value, extendable=True, n_rows=self._n)
+                elif len(value):
+                    d = f[name]
+                    n0 = d.shape[0]
+                    d.resize(n0 + len(value), axis=0)
+                    d[n0:] = value.astype(object) if value.dtype.kind in "US" else value
+
+        try:
+            with h5py.File(tmp, "w") as f:
+                f.attrs["format"] = FORMAT
+                f.attrs["version"] = VERSION
+                f.attrs["header"] = json.dumps(header)
+                for seg in segments:
+                    arrays, seg_keys = _read_segment(seg, fields)
+                    keys.extend(seg_keys)
+                    for name, value in arrays.items():
+                        block[name].append(value)
+                        size += value.nbytes
+                    if size >= buffer_bytes:
+                        flush(f)
+                        size = 0
+                flush(f)
+                f.create_dataset(
+                    "_keys", data=np.array(keys, dtype=object), dtype=_STR, maxshape=(None,)
+                )
+            _fsync(tmp)
+            os.replace(tmp, self.path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()

@@ -8,8 +8,16 @@ With ``out`` each finished episode's :class:`~assemblykit.data.Dataset` is appen
 key through :class:`~assemblykit.data.DatasetWriter`, always in ``params_list`` order (results
 that finish early wait in memory for their predecessors), so the file is identical for any
 ``workers``. The run is resumable: episodes whose key is already in ``<out>.partial`` (or in
-a finished ``out``) are skipped. Ctrl-C (SIGINT) keeps what was appended in the partial file
-and re-raises ``KeyboardInterrupt``; the next call with the same keys carries on.
+a finished ``out``) are skipped. Results that are not Datasets (trial records) are kept in
+a :class:`~assemblykit._resume.Journal` instead (``journal=``).
+
+SIGINT or SIGTERM stops the run cleanly after the episode in progress (with workers: the
+episodes already running are finished and kept, the others cancelled): what was appended
+stays in the partial file, :class:`~assemblykit._resume.Interrupted` (exit code 130 / 143)
+is raised with the message ``interrupted (SIGTERM): N of M episodes done; rerun the same
+command to resume`` on stderr, and the next call with the same keys carries on. A second
+signal stops at once. A ``KeyboardInterrupt`` raised otherwise keeps the partial file and
+propagates.
 
 Example
 -------
@@ -92,6 +100,7 @@ def run_episodes(
     progress: bool = True,
     description: str = "episodes",
     keep_results: bool = True,
+    journal: Any = None,
 ) -> list[Any]:
     """Run ``fn(params)`` for every ``params``; optionally record each result to HDF5.
 
@@ -122,13 +131,24 @@ def run_episodes(
     keep_results : bool, default True
         Return the results; ``False`` drops each one once it is written to ``out`` (long
         runs whose data live in the file), and the list holds ``None``.
+    journal : assemblykit._resume.Journal, optional
+        Keep each result (JSON with arrays) in this journal under its key as it finishes;
+        keys already in it are not run again and their recorded results are returned.
 
     Returns
     -------
     list
         ``fn``'s results in ``params_list`` order; ``None`` for episodes skipped because
-        ``out`` already held them (load the file for the whole dataset).
+        ``out`` already held them (load the file for the whole dataset); the recorded
+        result for those a ``journal`` held.
+
+    Raises
+    ------
+    assemblykit._resume.Interrupted
+        SIGINT/SIGTERM arrived; finished episodes are kept.
     """
+    from assemblykit._resume import interruptible
+
     params = list(params_list)
     n = len(params)
     keys = episode_keys(n) if keys is None else [str(k) for k in keys]
@@ -139,11 +159,18 @@ def run_episodes(
     if not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"run_episodes: workers must be an int >= 1, got {workers!r}")
 
+    if journal is not None and out is not None:
+        raise ConfigError("run_episodes: give out (Dataset results) or journal, not both")
     out_path = Path(out) if out is not None else None
     writer = _open_writer(out_path, template) if out_path is not None else None
     done_keys = set(writer.done_keys) if writer is not None else set()
-    todo = [i for i in range(n) if keys[i] not in done_keys]
     results: list[Any] = [None] * n
+    if journal is not None:
+        for i in range(n):
+            if keys[i] in journal and keys[i] not in done_keys:
+                results[i] = journal.get(keys[i])
+                done_keys.add(keys[i])
+    todo = [i for i in range(n) if keys[i] not in done_keys]
     state = {"writer": writer, "next": 0}
     ready: dict[int, Any] = {}
 
@@ -164,6 +191,10 @@ def run_episodes(
                     state["writer"] = DatasetWriter(out_path, res)
                 state["writer"].append(res, key=keys[i])
             state["next"] += 1
+            if journal is not None:
+                journal.record(keys[i], res)  # steps the guard: may raise Interrupted
+            else:
+                guard.step()  # may raise Interrupted
 
     def finished(i: int, res: Any) -> None:
         if keep_results or out_path is None:
@@ -173,8 +204,14 @@ def run_episodes(
 
     prog, task = _progress(progress, n, n - len(todo), description)
     ok = False
+    guard = interruptible(total=n, done=n - len(todo), what="episodes")
+    if journal is not None:
+        guard = journal.interruptible()
+        guard.total = n
+    # Nothing is kept without out or journal: then signals keep their usual effect.
+    keeps = out_path is not None or journal is not None
     try:
-        with prog if prog is not None else nullcontext():
+        with guard if keeps else nullcontext(), prog if prog is not None else nullcontext():
             advance = (lambda: prog.advance(task)) if prog is not None else (lambda: None)
             if ray_address is not None:
                 _run_ray(fn, params, todo, ray_address, finished, advance)
@@ -183,7 +220,7 @@ def run_episodes(
                     finished(i, fn(params[i]))
                     advance()
             else:
-                _run_pool(fn, params, todo, workers, finished, advance)
+                _run_pool(fn, params, todo, workers, finished, advance, keeps)
         ok = True
     finally:
         w = state["writer"]
@@ -195,17 +232,43 @@ def run_episodes(
     return results
 
 
-def _run_pool(fn, params, todo, workers, finished, advance) -> None:
+def _ignore_stop_signals() -> None:
+    # Ctrl-C in a terminal (or a SIGTERM to the process group) reaches every process:
+    # workers leave it to the parent, which lets the running episodes finish, keeps them
+    # and stops cleanly.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def _run_pool(fn, params, todo, workers, finished, advance, graceful: bool) -> None:
+    from assemblykit._resume import Interrupted
+
     ctx = multiprocessing.get_context("spawn")
-    ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx)
+    ex = ProcessPoolExecutor(
+        max_workers=min(workers, len(todo)),
+        mp_context=ctx,
+        initializer=_ignore_stop_signals if graceful else None,
+    )
+    stop: Interrupted | None = None
     try:
         futures = {ex.submit(fn, params[i]): i for i in todo}
         pending = set(futures)
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=lambda f: futures[f]):
-                finished(futures[fut], fut.result())
+                if fut.cancelled():
+                    continue
+                try:
+                    finished(futures[fut], fut.result())
+                except Interrupted as exc:  # keep what is running, start nothing new
+                    stop = stop or exc
+                    for f in pending:
+                        f.cancel()
                 advance()
+        if stop is not None:
+            raise stop
     except BaseException:
         ex.shutdown(wait=False, cancel_futures=True)
         raise

@@ -27,10 +27,24 @@ def tune(
         None, "--ray-address", help="Run trials with Ray Tune + Optuna search."
     ),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
+    resume: str = typer.Option(
+        None,
+        "--resume",
+        metavar="RUN_DIR",
+        help="Resume this interrupted run (same options). Without it the newest unfinished "
+        "run of the same options under --out is resumed; finished trials are kept.",
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print the result document as JSON."),
 ) -> None:
-    """Search hidden layers / units / activation / learning rate; save trials and the best."""
-    from assemblykit.errors import AssemblyKitError
+    """Search hidden layers / units / activation / learning rate; save trials and the best.
+
+    Ctrl-C / SIGTERM stops after the trial in progress (exit code 130 / 143); run the
+    same command again to resume: finished trials are not refitted and the results equal
+    an uninterrupted run's.
+    """
+    from pathlib import Path
+
+    from assemblykit.errors import AssemblyKitError, ConfigError
     from assemblykit.tasks.tune import TuneConfig, run_tune, tune_json
 
     try:
@@ -38,7 +52,9 @@ def tune(
             dataset=dataset, model=model, trials=trials, epochs=epochs, sampler=sampler,
             inputs=inputs, window=window, seed=seed, device=device, out=out,
         )  # fmt: skip
-        doc = run_tune(cfg, ray_address=ray_address, progress=not json_out)
+        if resume is not None and not Path(resume).is_dir():
+            raise ConfigError(f"--resume {resume}: no such run directory")
+        doc = run_tune(cfg, ray_address=ray_address, progress=not json_out, run_dir=resume)
     except (AssemblyKitError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -1,8 +1,12 @@
 """``assemblykit bench``: fit and score models on one dataset over repeated seeds.
 
 For each model spec and seed the model is fitted on the training part and scored on the
-test part; one row per fit goes to ``results.csv`` as soon as the fit ends (so an
-interrupted run keeps what it finished). Over seeds every score gets its mean and 95%
+test part; one row per fit goes to ``results.csv`` as soon as the fit ends, and its
+result to the run's journal (:class:`assemblykit._resume.Journal`, ``journal.jsonl``).
+SIGINT/SIGTERM stops after the fit in progress (exit code 130 / 143); running the same
+command again finds that unfinished run under ``out`` (or the ``run_dir`` given), skips
+the finished fits and ends with the same metrics as an uninterrupted run (timings apart).
+This covers the ``standard`` protocol (classifiers and regressors). Over seeds every score gets its mean and 95%
 Student-t interval; every pair of models gets a paired test on their per-seed test
 accuracies (:func:`assemblykit.evaluate.paired_test`).
 
@@ -303,12 +307,63 @@ def pairwise_tests(
     return out
 
 
+def run_key(cfg: Config, drop: tuple[str, ...] = ("out", "figures")) -> str:
+    """The journal key of a run: its configuration (without where it is written) and,
+    for a dataset file, the file's size and modification time (a regenerated dataset is
+    a new run)."""
+    from assemblykit._resume import config_key
+
+    d = {k: v for k, v in cfg.to_dict().items() if k not in drop}
+    path = Path(str(getattr(cfg, "dataset", "")))
+    if path.is_file():
+        st = path.stat()
+        d["dataset_file"] = [st.st_size, st.st_mtime_ns]
+    return config_key(d)
+
+
+def open_run(cfg: Config, name: str, run_dir: str | Path | None, *, total: int, what="fits"):
+    """``(run directory, Journal)`` of a run: ``run_dir`` when given (resumed if it holds
+    an unfinished journal of the same configuration), else the newest unfinished run of
+    this configuration under ``cfg.out`` (an interrupted run: resumed), else a new
+    timestamped one."""
+    import sys
+
+    from assemblykit._resume import Journal, find_unfinished
+    from assemblykit.evaluate import make_run_dir
+
+    key = run_key(cfg)
+    run = Path(run_dir) if run_dir else find_unfinished(cfg.out, key)
+    if run is None:
+        run = make_run_dir(cfg.out, name)
+    journal = Journal(run, key=key, total=total, what=what)
+    if len(journal) and not journal.complete:
+        print(
+            f"resuming {run}: {len(journal)} of {total} {what} done before",
+            file=sys.stderr,
+            flush=True,
+        )
+    return run, journal
+
+
+def _history(est) -> list[dict[str, Any]] | None:
+    """The estimator's epoch history if the journal can keep it (JSON with arrays)."""
+    history = getattr(est, "history_", None)
+    if not history:
+        return None
+    from assemblykit._resume import config_key
+
+    try:
+        config_key(list(history))  # encodable?
+    except (TypeError, ValueError):
+        return None
+    return [dict(h) for h in history]
+
+
 def run_bench(
     cfg: BenchConfig, *, progress: bool = True, run_dir: str | Path | None = None
 ) -> dict[str, Any]:
     """Run the comparison ``cfg`` describes; returns the JSON document also saved as
     ``metrics.json`` in the run directory (whose path is under the ``run_dir`` key)."""
-    from assemblykit.evaluate import make_run_dir
 
     if cfg.protocol == "teach":
         from assemblykit.teach.protocol import TeachBenchConfig, run_teach_bench
@@ -333,47 +388,58 @@ def run_bench(
         )
     splits = _splits(ds, cfg)
     name = ds.meta.get("name") or Path(cfg.dataset).stem
-    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, name)
-    run.mkdir(parents=True, exist_ok=True)
+    jobs = [(spec, seed) for spec in cfg.models for seed in range(cfg.seeds)]
+    run, journal = open_run(cfg, name, run_dir, total=len(jobs))
     cfg.to_toml(run / "config.toml")
 
     rows: list[dict[str, Any]] = []
     histories: dict[str, list[dict[str, Any]]] = {}
-    jobs = [(spec, seed) for spec in cfg.models for seed in range(cfg.seeds)]
-    with _progress(progress) as bar:
-        task = bar.add_task("bench", total=len(jobs)) if bar else None
-        for spec, seed in jobs:
-            if bar:
-                bar.update(task, description=f"{spec} seed {seed}")
-            train, test = splits[seed]
-            row, est = fit_and_score(spec, ds, train, test, seed=seed, cfg=cfg)
-            rows.append(row)
-            if seed == 0 and getattr(est, "history_", None):
-                histories[spec] = est.history_
+    with journal.interruptible(late="complete"):  # to the last output written
+        with _progress(progress) as bar:
+            task = bar.add_task("bench", total=len(jobs), completed=len(journal)) if bar else None
+            for spec, seed in jobs:
+                uid = f"{spec} seed {seed}"
+                if uid in journal:  # finished before an interruption: kept, not refitted
+                    rec = journal.get(uid)
+                    rows.append(rec["row"])
+                    if rec.get("history"):
+                        histories[spec] = rec["history"]
+                    continue
+                if bar:
+                    bar.update(task, description=f"{spec} seed {seed}")
+                train, test = splits[seed]
+                row, est = fit_and_score(spec, ds, train, test, seed=seed, cfg=cfg)
+                rows.append(row)
+                history = _history(est) if seed == 0 else None
+                if history:
+                    histories[spec] = history
+                write_csv(run / "results.csv", rows)
+                if bar:
+                    bar.advance(task)
+                journal.record(uid, {"row": row, "history": history})  # may stop here
             write_csv(run / "results.csv", rows)
-            if bar:
-                bar.advance(task)
 
-    models = summarise(rows, cfg.models, ds.n_classes)
-    doc = json_safe(
-        {
-            "task": "classification",
-            "dataset": cfg.dataset,
-            "dataset_info": {**ds.describe(), "class_names": list(ds.class_names)},
-            "split": cfg.split,
-            "seeds": cfg.seeds,
-            "quick": cfg.quick,
-            "models": models,
-            "paired_tests": pairwise_tests(rows, cfg.models),
-            "paired_test_note": (
-                "per-seed test accuracies; Wilcoxon signed-rank for n >= 6 seeds, paired t-test below"
-            ),
-            "run_dir": str(run),
-        }
-    )
-    write_json(run / "metrics.json", doc)
-    if cfg.figures:
-        write_bench_report(run, doc, ds, histories, cfg)
+        models = summarise(rows, cfg.models, ds.n_classes)
+        doc = json_safe(
+            {
+                "task": "classification",
+                "dataset": cfg.dataset,
+                "dataset_info": {**ds.describe(), "class_names": list(ds.class_names)},
+                "split": cfg.split,
+                "seeds": cfg.seeds,
+                "quick": cfg.quick,
+                "models": models,
+                "paired_tests": pairwise_tests(rows, cfg.models),
+                "paired_test_note": (
+                    "per-seed test accuracies; Wilcoxon signed-rank for n >= 6 seeds, paired t-test below"
+                ),
+                "run_dir": str(run),
+            }
+        )
+        write_json(run / "metrics.json", doc)
+        if cfg.figures:
+            write_bench_report(run, doc, ds, histories, cfg)
+        journal.finish()
     return doc
 
 
@@ -730,8 +796,6 @@ def run_regression_bench(
     cfg: BenchConfig, ds, *, progress: bool = True, run_dir: str | Path | None = None
 ) -> dict[str, Any]:
     """The regression path of :func:`run_bench` (every spec a regressor)."""
-    from assemblykit.evaluate import make_run_dir
-
     if ds.targets is None:
         raise DataError(
             f"dataset {cfg.dataset!r} has no regression targets (Dataset.targets); "
@@ -744,65 +808,80 @@ def run_regression_bench(
     phys = physical_targets(ds)
     unit = phys[2] if phys else None
     name = ds.meta.get("name") or Path(cfg.dataset).stem
-    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, name)
-    run.mkdir(parents=True, exist_ok=True)
+    jobs = [(spec, seed) for spec in cfg.models for seed in range(cfg.seeds)]
+    run, journal = open_run(cfg, name, run_dir, total=len(jobs))
     cfg.to_toml(run / "config.toml")
 
     rows: list[dict[str, Any]] = []
     histories: dict[str, list[dict[str, Any]]] = {}
     scatter: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    jobs = [(spec, seed) for spec in cfg.models for seed in range(cfg.seeds)]
-    with _progress(progress) as bar:
-        task = bar.add_task("bench", total=len(jobs)) if bar else None
-        for spec, seed in jobs:
-            if bar:
-                bar.update(task, description=f"{spec} seed {seed}")
-            train, test = splits[seed]
-            row, est, pred = fit_and_score_regression(spec, ds, train, test, seed=seed, cfg=cfg)
-            rows.append(row)
-            if seed == 0:
-                true = ds.targets.reshape(len(ds), -1)[test]
-                scatter[spec] = (phys[0][test], phys[1](pred)) if phys else (true, pred)
-                if getattr(est, "history_", None):
-                    histories[spec] = est.history_
+    with journal.interruptible(late="complete"):  # to the last output written
+        with _progress(progress) as bar:
+            task = bar.add_task("bench", total=len(jobs), completed=len(journal)) if bar else None
+            for spec, seed in jobs:
+                uid = f"{spec} seed {seed}"
+                fitted = uid not in journal
+                if fitted:
+                    if bar:
+                        bar.update(task, description=f"{spec} seed {seed}")
+                    train, test = splits[seed]
+                    row, est, pred = fit_and_score_regression(
+                        spec, ds, train, test, seed=seed, cfg=cfg
+                    )
+                    history = _history(est) if seed == 0 else None
+                else:  # finished before an interruption: kept, not refitted
+                    rec = journal.get(uid)
+                    row, pred, history = rec["row"], rec["pred"], rec.get("history")
+                    test = splits[seed][1]
+                rows.append(row)
+                if seed == 0:
+                    true = ds.targets.reshape(len(ds), -1)[test]
+                    scatter[spec] = (phys[0][test], phys[1](pred)) if phys else (true, pred)
+                    if history:
+                        histories[spec] = history
+                if fitted:
+                    write_csv(run / "results.csv", rows)
+                    if bar:
+                        bar.advance(task)
+                    rec = {"row": row, "pred": pred if seed == 0 else None, "history": history}
+                    journal.record(uid, rec)  # may stop here
             write_csv(run / "results.csv", rows)
-            if bar:
-                bar.advance(task)
 
-    keys = regression_score_keys(axes, unit)
-    info = ds.describe()
-    if ds.images is not None:
-        info["images"] = list(ds.images.shape[1:])
-    doc = json_safe(
-        {
-            "task": "regression",
-            "dataset": cfg.dataset,
-            "dataset_info": info,
-            "split": cfg.split,
-            "seeds": cfg.seeds,
-            "test_size": cfg.test_size if cfg.split != "archive" else None,
-            "quick": cfg.quick,
-            "sequences": cfg.sequences,
-            "axes": axes,
-            "target_units": list(ds.target_units or ()),
-            "physical_unit": unit,
-            "target_scale": ds.meta.get("target_scale") if unit else None,
-            "models": summarise_regression(rows, cfg.models, keys),
-            "paired_tests": pairwise_tests(rows, cfg.models, key="mean_mae"),
-            "paired_test_note": (
-                "per-seed test MAE averaged over the target axes; Wilcoxon signed-rank for "
-                "n >= 6 seeds, paired t-test below"
-            ),
-            "response_time_note": (
-                f"median of {RESPONSE_REPEATS} predict calls on one test sample after "
-                f"{RESPONSE_WARMUP} warm-up calls, device {cfg.device!r}, preprocessing included"
-            ),
-            "run_dir": str(run),
-        }
-    )
-    write_json(run / "metrics.json", doc)
-    if cfg.figures:
-        write_regression_report(run, doc, scatter, histories, cfg)
+        keys = regression_score_keys(axes, unit)
+        info = ds.describe()
+        if ds.images is not None:
+            info["images"] = list(ds.images.shape[1:])
+        doc = json_safe(
+            {
+                "task": "regression",
+                "dataset": cfg.dataset,
+                "dataset_info": info,
+                "split": cfg.split,
+                "seeds": cfg.seeds,
+                "test_size": cfg.test_size if cfg.split != "archive" else None,
+                "quick": cfg.quick,
+                "sequences": cfg.sequences,
+                "axes": axes,
+                "target_units": list(ds.target_units or ()),
+                "physical_unit": unit,
+                "target_scale": ds.meta.get("target_scale") if unit else None,
+                "models": summarise_regression(rows, cfg.models, keys),
+                "paired_tests": pairwise_tests(rows, cfg.models, key="mean_mae"),
+                "paired_test_note": (
+                    "per-seed test MAE averaged over the target axes; Wilcoxon signed-rank for "
+                    "n >= 6 seeds, paired t-test below"
+                ),
+                "response_time_note": (
+                    f"median of {RESPONSE_REPEATS} predict calls on one test sample after "
+                    f"{RESPONSE_WARMUP} warm-up calls, device {cfg.device!r}, preprocessing included"
+                ),
+                "run_dir": str(run),
+            }
+        )
+        write_json(run / "metrics.json", doc)
+        if cfg.figures:
+            write_regression_report(run, doc, scatter, histories, cfg)
+        journal.finish()
     return doc
 
 

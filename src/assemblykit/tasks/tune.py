@@ -17,6 +17,14 @@ run directory then holds ``trials.csv`` (one row per trial), ``best.json`` / ``b
 (with the ``spec`` string that ``bench`` and :func:`assemblykit.tasks.peg.train_predictor`
 accept), ``metrics.json``, ``report.md`` and the refitted best model as a predictor
 (``predictor.json`` + ``model/``), so ``assemblykit assemble peg --model RUN_DIR`` runs it.
+
+Interrupted work: each finished trial goes to the run's journal (``journal.jsonl``,
+:class:`assemblykit._resume.Journal`). SIGINT/SIGTERM stops after the trial in progress
+(exit code 130 / 143); the same command run again resumes the newest unfinished run of
+the same configuration under ``out`` (or ``run_dir``): the finished trials are replayed
+through the seeded sampler without refitting, so the remaining trials, the best
+configuration and the test scores are those of an uninterrupted run. (Local Optuna runs;
+``ray_address`` runs are not journalled.)
 """
 
 from __future__ import annotations
@@ -142,90 +150,108 @@ def run_tune(
     """Run the search ``cfg`` describes; returns the document saved as ``metrics.json``."""
     import optuna
 
-    from assemblykit.evaluate import make_run_dir
     from assemblykit.registry import MODELS, parse_spec
+    from assemblykit.tasks.bench import open_run
     from assemblykit.tasks.peg import train_predictor
 
     name, _ = parse_spec(cfg.model)
     kind = "regressor" if MODELS.get(name).tags.get("kind") == "regressor" else "classifier"
     ds, parts = _data(cfg)
-    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, f"tune-{name}")
-    run.mkdir(parents=True, exist_ok=True)
+    run, journal = open_run(cfg, f"tune-{name}", run_dir, total=cfg.trials, what="trials")
     cfg.to_toml(run / "config.toml")
-    direction = "minimize" if kind == "regressor" else "maximize"
-    sampler = (
-        optuna.samplers.RandomSampler(seed=cfg.seed)
-        if cfg.sampler == "random"
-        else optuna.samplers.TPESampler(seed=cfg.seed)
-    )
-    rows: list[dict[str, Any]] = []
-    t_all = time.perf_counter()
-    if ray_address is not None:
-        rows = _run_ray(cfg, name, kind, parts, direction, sampler, ray_address)
-    else:
-        optuna.logging.set_verbosity(optuna.logging.WARNING)
-        study = optuna.create_study(direction=direction, sampler=sampler)
+    # SIGINT/SIGTERM: stop after the trial in progress; one after the last trial lets the
+    # refit and the outputs finish first
+    with journal.interruptible(late="complete"):
+        direction = "minimize" if kind == "regressor" else "maximize"
+        sampler = (
+            optuna.samplers.RandomSampler(seed=cfg.seed)
+            if cfg.sampler == "random"
+            else optuna.samplers.TPESampler(seed=cfg.seed)
+        )
+        rows: list[dict[str, Any]] = []
+        t_all = time.perf_counter()
+        if ray_address is not None:
+            rows = _run_ray(cfg, name, kind, parts, direction, sampler, ray_address)
+        else:
+            optuna.logging.set_verbosity(optuna.logging.WARNING)
+            study = optuna.create_study(direction=direction, sampler=sampler)
 
-        def objective(trial):
-            params = suggest(trial, name)
-            t0 = time.perf_counter()
-            value, score = _objective_value(name, kind, params, parts, cfg, seed=cfg.seed)
-            rows.append({"trial": trial.number, "value": value, "seconds": time.perf_counter() - t0,
-                         "spec": best_spec(name, params, cfg.epochs), **params, **{f"val_{k}": v for k, v in score.items() if not isinstance(v, list)}})  # fmt: skip
-            write_csv(run / "trials.csv", rows)
-            return value
+            def objective(trial):
+                params = suggest(trial, name)
+                spec = best_spec(name, params, cfg.epochs)
+                uid = f"trial {trial.number}"
+                if uid in journal:  # finished before an interruption: replayed, not refitted
+                    row = journal.get(uid)
+                    if row["spec"] != spec:
+                        raise ConfigError(
+                            f"{run}: trial {trial.number} was {row['spec']} but the sampler now "
+                            f"draws {spec}; the run cannot be resumed, start a new one"
+                        )
+                    rows.append(row)
+                    return row["value"]
+                t0 = time.perf_counter()
+                value, score = _objective_value(name, kind, params, parts, cfg, seed=cfg.seed)
+                row = {"trial": trial.number, "value": value, "seconds": time.perf_counter() - t0,
+                       "spec": spec, **params, **{f"val_{k}": v for k, v in score.items() if not isinstance(v, list)}}  # fmt: skip
+                rows.append(row)
+                write_csv(run / "trials.csv", rows)
+                journal.record(uid, row)  # may stop here (SIGINT/SIGTERM)
+                return value
 
-        study.optimize(objective, n_trials=cfg.trials, show_progress_bar=progress)
-    write_csv(run / "trials.csv", rows)
-    best = (min if direction == "minimize" else max)(rows, key=lambda r: r["value"])
-    spec = best["spec"]
-    # refit the best configuration on train + validation, score on test, keep it
-    ntr = len(parts[0].X) // cfg.per_episode
-    from assemblykit.tasks.peg import split_positions
+            # Replaying the finished trials through the same seeded sampler draws exactly the
+            # parameters an uninterrupted run draws next (TPE also sees the same values).
+            study.optimize(objective, n_trials=cfg.trials, show_progress_bar=progress)
+        write_csv(run / "trials.csv", rows)
+        best = (min if direction == "minimize" else max)(rows, key=lambda r: r["value"])
+        spec = best["spec"]
+        # refit the best configuration on train + validation, score on test, keep it
+        ntr = len(parts[0].X) // cfg.per_episode
+        from assemblykit.tasks.peg import split_positions
 
-    tr, va, te = split_positions(ds, random_state=cfg.seed)
-    pred = train_predictor(
-        ds, spec, run, inputs=cfg.inputs, window=cfg.window, per_episode=cfg.per_episode,
-        train_idx=np.concatenate([tr, va]), seed=cfg.seed, device=cfg.device,
-    )  # fmt: skip
-    from assemblykit.tasks.peg import _score
+        tr, va, te = split_positions(ds, random_state=cfg.seed)
+        pred = train_predictor(
+            ds, spec, run, inputs=cfg.inputs, window=cfg.window, per_episode=cfg.per_episode,
+            train_idx=np.concatenate([tr, va]), seed=cfg.seed, device=cfg.device,
+        )  # fmt: skip
+        from assemblykit.tasks.peg import _score
 
-    test = _score(pred.model, kind, parts[2].X, parts[2])
-    best_doc = {
-        "type": "tune-best",
-        "spec": spec,
-        "model": name,
-        "objective": "validation MAE [mm]" if kind == "regressor" else "validation accuracy",
-        "value": best["value"],
-        "trial": best["trial"],
-        "inputs": cfg.inputs,
-        "window": cfg.window,
-        "test": {k: v for k, v in test.items()},
-    }
-    write_json(run / "best.json", json_safe(best_doc))
-    import tomli_w
-
-    from assemblykit._io import write_text
-
-    write_text(
-        run / "best.toml",
-        tomli_w.dumps(json_safe({k: v for k, v in best_doc.items() if k != "test"})),
-    )
-    doc = json_safe(
-        {
-            "dataset": cfg.dataset,
+        test = _score(pred.model, kind, parts[2].X, parts[2])
+        best_doc = {
+            "type": "tune-best",
+            "spec": spec,
             "model": name,
-            "sampler": cfg.sampler,
-            "backend": "ray-tune+optuna" if ray_address else "optuna",
-            "trials": rows,
-            "best": best_doc,
-            "n_train_episodes": ntr,
-            "wall_seconds": time.perf_counter() - t_all,
-            "run_dir": str(run),
+            "objective": "validation MAE [mm]" if kind == "regressor" else "validation accuracy",
+            "value": best["value"],
+            "trial": best["trial"],
+            "inputs": cfg.inputs,
+            "window": cfg.window,
+            "test": {k: v for k, v in test.items()},
         }
-    )
-    write_json(run / "metrics.json", doc)
-    _report(run, doc, kind)
+        write_json(run / "best.json", json_safe(best_doc))
+        import tomli_w
+
+        from assemblykit._io import write_text
+
+        write_text(
+            run / "best.toml",
+            tomli_w.dumps(json_safe({k: v for k, v in best_doc.items() if k != "test"})),
+        )
+        doc = json_safe(
+            {
+                "dataset": cfg.dataset,
+                "model": name,
+                "sampler": cfg.sampler,
+                "backend": "ray-tune+optuna" if ray_address else "optuna",
+                "trials": rows,
+                "best": best_doc,
+                "n_train_episodes": ntr,
+                "wall_seconds": time.perf_counter() - t_all,
+                "run_dir": str(run),
+            }
+        )
+        write_json(run / "metrics.json", doc)
+        _report(run, doc, kind)
+        journal.finish()
     return doc
 
 
