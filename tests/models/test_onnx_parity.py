@@ -55,6 +55,8 @@ SERIES_TINY: dict[str, dict] = {
 SIAMESE = ("vgg16-fc", "dsnn-resnet50-fc", "dsnn-resnet50-lstm", "dsnn-resnetsed50-lstm", "dsnn")
 NON_NETWORKS = ("knn-dtw", "minirocket", "random-forest")
 NETWORKS = sorted([*SERIES_TINY, *SIAMESE])
+#: Seed 002's visuo-tactile family: exported as its causal step graph (images + context).
+HVDSSN = sorted(n for n in MODELS.list() if MODELS.get(n).tags.get("family") == "hvdssn")
 
 _FITTED: dict[str, object] = {}
 
@@ -103,7 +105,29 @@ def exported(tmp_path_factory):
 
 
 def test_every_registered_model_is_either_exported_or_refused_by_name():
-    assert sorted(MODELS.list()) == sorted([*NETWORKS, *NON_NETWORKS])
+    assert len(HVDSSN) == 11
+    assert sorted(MODELS.list()) == sorted([*NETWORKS, *HVDSSN, *NON_NETWORKS])
+
+
+@pytest.mark.parametrize("name", HVDSSN)
+def test_hvdssn_step_graph_in_onnx_runtime_equals_torch(name, tmp_path):
+    from assemblykit.models._hvdssn import HVDSSNOnnxStep
+
+    rng = np.random.default_rng(0)
+    X = rng.integers(0, 256, (8, 18, 32, 32), dtype=np.uint8)
+    y = rng.standard_normal((8, 6)).astype(np.float32)
+    est = MODELS.create(name, config="tiny", max_epochs=1, random_state=0, device="cpu")
+    est.fit(X, y, sequence_ids=np.repeat(np.arange(4), 2))
+    path = export_onnx(est, tmp_path / ONNX_FILE, example=X[:3])  # dispatches to the step
+    model = HVDSSNOnnxStep(path)
+    assert model.info["parity"]["prediction_max_rel_error"] <= REGRESSION_RTOL
+    Xn = rng.integers(0, 256, (5, 18, 32, 32), dtype=np.uint8)  # not the tracing example
+    state_t = state_o = None
+    for i in range(5):  # the carried context (the previous prediction) agrees step by step
+        p_t, state_t = est.predict_step(Xn[i], state_t)
+        p_o, state_o = model.predict_step(Xn[i], state_o)
+        assert p_o.shape == p_t.shape == (6,)
+        assert _rel(p_o, p_t) <= REGRESSION_RTOL
 
 
 @pytest.mark.parametrize("name", NETWORKS)

@@ -36,4 +36,5 @@ __all__ += [
     "squared_hinge",
 ]
 from assemblykit.models._dnn import DNNClassifier, DNNRegressor, load_regressor, save_regressor  # noqa: E402, F401  (registers "dnn-regression", "dnn-classifier")
+from assemblykit.models._hvdssn import HVDSSNRegressor  # noqa: E402, F401  (registers "hvdssn", "hv-*", "dssn-*")
 from assemblykit.models._siamese import DSNNRegressor  # noqa: E402, F401  (registers "vgg16-fc", "dsnn-*")

@@ -112,6 +112,7 @@ def _sha256_bytes(data: bytes) -> str:
 
 def _loaders() -> dict[str, Callable[[Path], Any]]:
     """``model.json`` field ``kind`` -> loader of that saved-model layout."""
+    from assemblykit.models import _hvdssn
     from assemblykit.models._dnn import REGRESSOR_KIND, load_regressor
     from assemblykit.models._persist import load_model
     from assemblykit.models._siamese import SAVED_KIND, load_siamese
@@ -121,6 +122,7 @@ def _loaders() -> dict[str, Callable[[Path], Any]]:
         "skops": load_model,
         REGRESSOR_KIND: load_regressor,
         SAVED_KIND: load_siamese,
+        _hvdssn.SAVED_KIND: _hvdssn.load_hvdssn,
     }
 
 
@@ -552,7 +554,10 @@ def export_onnx(
     estimator : fitted network estimator
         A series classifier (every image CNN, recurrent, conv, InceptionTime, LSTM-FCN and
         dense classifier), :class:`~assemblykit.models._dnn.DNNRegressor` or
-        :class:`~assemblykit.models._siamese.DSNNRegressor`.
+        :class:`~assemblykit.models._siamese.DSNNRegressor`, or
+        :class:`~assemblykit.models._hvdssn.HVDSSNRegressor` (its causal step graph, via
+        :func:`~assemblykit.models._hvdssn.export_step_onnx`; run it with
+        :class:`~assemblykit.models._hvdssn.HVDSSNOnnxStep`).
     path : path
         The ``.onnx`` file to write; ``<path>.json`` is written beside it.
     example : array-like, optional
@@ -585,6 +590,12 @@ def export_onnx(
 
     if not isinstance(opset, int) or isinstance(opset, bool) or opset < MIN_OPSET:
         raise ConfigError(f"opset must be an int >= {MIN_OPSET}; got {opset!r}")
+    from assemblykit.models._hvdssn import HVDSSNRegressor, export_step_onnx
+
+    if isinstance(estimator, HVDSSNRegressor):
+        # its deployed graph is the causal step (images + previous prediction in,
+        # prediction + gates out), exported and parity-checked by its own family
+        return export_step_onnx(estimator, path, example=example, opset=opset)
     build = _spec_builder(estimator)
     check_is_fitted(estimator, "net_")
     if example is None:

@@ -1,0 +1,300 @@
+"""HV-DSSN (seed 002): shapes, gates, modality isolation, causality, learning, persistence,
+ONNX parity, parameter counts and the bench path."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from assemblykit.errors import ConfigError, DataError, FormatError
+from assemblykit.models._hvdssn import (
+    CONFIGS,
+    IMAGE_LAYOUT,
+    HVDSSNOnnxStep,
+    HVDSSNRegressor,
+    HVDSSNState,
+    export_step_onnx,
+    load_hvdssn,
+    parameter_counts,
+    save_hvdssn,
+)
+from assemblykit.registry import MODELS
+
+torch.set_num_threads(1)
+
+S = 32  # image side of the tiny tests
+COMMON = dict(config="tiny", random_state=0, device="cpu")
+
+
+def _images(n: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, (n, 18, S, S), dtype=np.uint8)
+
+
+@pytest.fixture(scope="module")
+def data():
+    X = _images(24, 0)
+    y = np.random.default_rng(1).standard_normal((24, 6)).astype(np.float32)
+    y *= np.array([1, 2, 3, 0.5, 0.5, 0.5], dtype=np.float32)
+    groups = np.repeat(np.arange(6), 4)
+    return X, y, groups
+
+
+@pytest.fixture(scope="module")
+def fitted(data):
+    X, y, groups = data
+    est = MODELS.create("hvdssn", max_epochs=2, **COMMON)
+    return est.fit(X, y, sequence_ids=groups)
+
+
+def _fit(name: str, data, **params):
+    X, y, groups = data
+    return MODELS.create(name, max_epochs=1, **COMMON, **params).fit(X, y, sequence_ids=groups)
+
+
+def test_shapes_and_registry(fitted, data):
+    X, _, groups = data
+    assert fitted.predict(X).shape == (24, 6)
+    assert fitted.predict(X, sequence_ids=groups).shape == (24, 6)
+    assert fitted.gates(X).shape == (24, 2)
+    pred, state = fitted.predict_step(X[0])
+    assert pred.shape == (6,) and isinstance(state, HVDSSNState)
+    assert fitted.predict_step(X[:1], state)[0].shape == (6,)
+    assert len(IMAGE_LAYOUT) == 18 and IMAGE_LAYOUT[12] == "ref/tactile/R"
+    names = set(MODELS.list(seed="002", input="images", kind="regressor"))
+    assert {
+        "hvdssn", "hv-vgg16-fc", "hv-dt-vgg16-lstm", "dssn-convnext-lstm",
+        "dssn-convnext-bilstm", "dssn-resnet50-bilstm", "dssn-seresnet50-bilstm",
+        "hvdssn-vision-only", "hvdssn-tactile-only", "hvdssn-equal", "hvdssn-concat",
+    } <= names  # fmt: skip
+    for name in names:
+        assert MODELS.create(name).registry_name() == name
+
+
+def test_gates_are_in_unit_interval_and_follow_the_context(fitted, data):
+    X, _, groups = data
+    free = fitted.gates(X)  # zero context everywhere
+    seq = fitted.gates(X, sequence_ids=groups)  # autoregressive context after each start
+    assert np.all((free > 0) & (free < 1)) and np.all((seq > 0) & (seq < 1))
+    starts = np.r_[True, groups[1:] != groups[:-1]]
+    np.testing.assert_allclose(seq[starts], free[starts], atol=1e-6)
+    assert np.abs(seq[~starts] - free[~starts]).max() > 1e-5
+    # the graph's gates move with the deviation fed in
+    module = fitted.net_.module_
+    x = torch.as_tensor(X[:4])
+    with torch.no_grad():
+        _, g0 = module.step(x, torch.zeros(4, 6))
+        _, g1 = module.step(x, 3 * module.target_scale.repeat(4, 1))
+    assert (g0 - g1).abs().max() > 1e-4
+
+
+def test_unimodal_fusions_ignore_the_other_modality(data):
+    X = data[0]
+    changed_touch, changed_vision = X.copy(), X.copy()
+    changed_touch[:, 12:] = 255 - changed_touch[:, 12:]
+    changed_vision[:, :12] = 255 - changed_vision[:, :12]
+    vision = _fit("hvdssn-vision-only", data)
+    np.testing.assert_array_equal(vision.predict(changed_touch), vision.predict(X))
+    assert vision.net_.module_.tactile is None
+    touch = _fit("hvdssn-tactile-only", data)
+    np.testing.assert_array_equal(touch.predict(changed_vision), touch.predict(X))
+    np.testing.assert_array_equal(touch.gates(X), np.tile([0.0, 1.0], (len(X), 1)))
+    both = _fit("hvdssn", data)  # the positive control: gated fusion reads both
+    assert np.abs(both.predict(changed_touch) - both.predict(X)).max() > 1e-6
+    assert np.abs(both.predict(changed_vision) - both.predict(X)).max() > 1e-6
+
+
+@pytest.mark.parametrize("name", ["hvdssn", "dssn-convnext-lstm", "hv-vgg16-fc"])
+def test_predict_step_is_the_causal_chain(name, data, fitted):
+    X, _, groups = data
+    est = fitted if name == "hvdssn" else _fit(name, data)
+    # one step from no state == predict on sequences of one
+    single = est.predict(X[:5])
+    for i in range(5):
+        np.testing.assert_allclose(est.predict_step(X[i])[0], single[i], rtol=1e-5, atol=1e-5)
+    # chained steps == predict(causal=True); each context is the previous prediction
+    causal = est.predict(X, sequence_ids=groups, causal=True)
+    for g in np.unique(groups):
+        state = None
+        for i in np.flatnonzero(groups == g):
+            pred, state = est.predict_step(X[i], state)
+            np.testing.assert_allclose(pred, causal[i], rtol=1e-5, atol=1e-5)
+            np.testing.assert_array_equal(state.prediction, pred)
+    # a raw previous deviation as the state is the same context as the carried state
+    pred1, state = est.predict_step(X[0])
+    np.testing.assert_allclose(
+        est.predict_step(X[1], state)[0], est.predict_step(X[1], pred1)[0], rtol=1e-5, atol=1e-6
+    )
+
+
+def test_offline_bilstm_uses_the_whole_sequence(fitted, data):
+    X, _, groups = data
+    offline = fitted.predict(X, sequence_ids=groups)
+    changed = X.copy()
+    changed[3] = 255 - changed[3]  # last step of the first sequence
+    moved = fitted.predict(changed, sequence_ids=groups)
+    assert np.abs(moved[0] - offline[0]).max() > 1e-6  # backward direction sees step 3
+    np.testing.assert_allclose(moved[4:], offline[4:], atol=1e-6)  # other sequences untouched
+    causal = fitted.predict(changed, sequence_ids=groups, causal=True)
+    np.testing.assert_allclose(causal[:3], fitted.predict(X, sequence_ids=groups, causal=True)[:3])
+
+
+def test_softmax_output_spans_at_most_five_dimensions(fitted):
+    pred = fitted.predict(_images(40, 5))
+    sv = np.linalg.svd(pred - pred.mean(axis=0), compute_uv=False)
+    assert sv[-1] < 1e-4 * sv[0]  # the affine image of the 5-simplex (module docstring)
+
+
+def _synthetic(n: int, seed: int):
+    """A bright square at column a in the cur camera images and at row b in the cur tactile
+    image (the reference channels are fixed) -> six targets, functions of (a, b)."""
+    rng = np.random.default_rng(seed)
+    a, b = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    X = rng.integers(30, 60, (n, 18, S, S)).astype(np.uint8)
+    X[:, 0:6, 11:21, 11:21] = 220
+    X[:, 12:15, 11:21, 11:21] = 220
+    for i in range(n):
+        col, row = int(round(a[i] * (S - 10))), int(round(b[i] * (S - 10)))
+        X[i, 6:12, 11:21, col : col + 10] = 220
+        X[i, 15:18, row : row + 10, 11:21] = 220
+    y = np.stack([2 * a, -b, a + b, a - b, 0.5 * a, b], axis=1).astype(np.float32)
+    return X, y
+
+
+def test_a_tiny_model_learns_an_image_function():
+    # The FC head without the softmax: with the softmax as written (§3.3) the tiny model's
+    # logits saturate and it learns far slower (seen: 0.78 of the mean predictor's RMSE
+    # after 30 epochs, against 0.13 here); the module docstring says why.
+    X, y = _synthetic(64, 0)
+    Xt, yt = _synthetic(32, 1)
+    est = HVDSSNRegressor(
+        head="fc", softmax_output=False, max_epochs=20, lr=3e-3, batch_size=8,
+        valid_fraction=0.0, **COMMON,
+    )  # fmt: skip
+    est.fit(X, y)
+    rmse = np.sqrt(((est.predict(Xt) - yt) ** 2).mean())
+    baseline = np.sqrt(((y.mean(axis=0) - yt) ** 2).mean())
+    assert rmse < 0.4 * baseline, (rmse, baseline)
+
+
+def test_save_load_round_trip_is_exact(fitted, data, tmp_path):
+    X, _, groups = data
+    save_hvdssn(fitted, tmp_path / "m")
+    doc = json.loads((tmp_path / "m" / "model.json").read_text())
+    assert doc["kind"] == "torch-hvdssn" and doc["name"] == "hvdssn"
+    assert doc["parameter_counts"]["total"] == fitted.n_parameters()
+    loaded = load_hvdssn(tmp_path / "m")
+    np.testing.assert_array_equal(
+        loaded.predict(X, sequence_ids=groups), fitted.predict(X, sequence_ids=groups)
+    )
+    np.testing.assert_array_equal(loaded.predict_step(X[0])[0], fitted.predict_step(X[0])[0])
+    weights = tmp_path / "m" / "weights.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-8] + b"\0" * 8)
+    with pytest.raises(FormatError, match="SHA-256"):
+        load_hvdssn(tmp_path / "m")
+
+
+def test_onnx_step_graph_matches_torch(fitted, data, tmp_path):
+    X, _, groups = data
+    path = export_step_onnx(fitted, tmp_path / "model.onnx", example=X[:3])
+    model = HVDSSNOnnxStep(path)
+    assert model.info["parity"]["prediction_max_rel_error"] <= 1e-4
+    ctx = np.random.default_rng(3).standard_normal((5, 6)).astype(np.float32)
+    pred, gates = model.step(X[5:10], ctx)
+    with torch.no_grad():
+        want_p, want_g = fitted.net_.module_.step(torch.as_tensor(X[5:10]), torch.as_tensor(ctx))
+    tol = 1e-4 * max(1.0, float(want_p.abs().max()))
+    np.testing.assert_allclose(pred, want_p.numpy(), atol=tol)
+    np.testing.assert_allclose(gates, want_g.numpy(), atol=1e-4)
+    state_t = state_o = None
+    for i in range(4):  # the carried context agrees too
+        p_t, state_t = fitted.predict_step(X[i], state_t)
+        p_o, state_o = model.predict_step(X[i], state_o)
+        np.testing.assert_allclose(p_o, p_t, atol=tol)
+
+
+def test_paper_config_parameter_counts_are_the_timm_trunks():
+    import timm
+
+    def count(name):
+        return sum(p.numel() for p in timm.create_model(name, num_classes=0).parameters())
+
+    with torch.device("meta"):  # shapes only: no memory, no initialisation
+        graph = HVDSSNRegressor(config="paper").build_graph()
+        convnext, seresnet = count("convnext_base"), count("seresnet50")
+    counts = parameter_counts(graph)
+    trunk_v = sum(p.numel() for p in graph.visual.trunk.parameters())
+    trunk_h = sum(p.numel() for p in graph.tactile.trunk.parameters())
+    assert trunk_v == convnext and 86e6 < convnext < 89e6  # ConvNeXt-B ~88 M with its classifier
+    assert trunk_h == seresnet and 25e6 < seresnet < 29e6  # SE-ResNet-50 ~28 M with its fc
+    # + projections 2 x 2048 x 1024, gates 2 x 2054 x 1024, BiLSTM 2048-1024-512, FC head
+    assert counts["total"] == 158_228_096
+    assert CONFIGS["paper"].n_features == 1024 and CONFIGS["paper"].image_size == 256
+
+
+def test_validation_errors(data):
+    X, y, _ = data
+    with pytest.raises(DataError, match="18"):
+        HVDSSNRegressor(**COMMON).fit(X[:, :12], y)
+    with pytest.raises(ConfigError, match="fusion"):
+        HVDSSNRegressor(fusion="sum", **COMMON).fit(X, y)
+    with pytest.raises(ConfigError, match="config"):
+        HVDSSNRegressor(config="huge", random_state=0).fit(X, y)
+
+
+def test_bench_runs_on_an_18_channel_dataset(tmp_path):
+    from typer.testing import CliRunner
+
+    from assemblykit.cli import app
+    from assemblykit.data import Dataset
+
+    n = 24
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (n, 18, S, S), dtype=np.uint8)
+    targets = np.stack([np.linspace(-1, 1, n)] * 6, axis=1).astype(np.float32)
+    ds = Dataset(
+        X=rng.standard_normal((n, 4, 8)).astype(np.float32),
+        targets=targets,
+        target_names=("dx", "dy", "dz", "rx", "ry", "rz"),
+        target_units=("mm", "mm", "mm", "deg", "deg", "deg"),
+        images=images,
+        groups=np.repeat(np.arange(6), 4),
+        meta={"image_layout": list(IMAGE_LAYOUT)},
+    )
+    ds.save(tmp_path / "d.h5")
+    result = CliRunner().invoke(
+        app,
+        [
+            "bench", "--dataset", str(tmp_path / "d.h5"), "--model",
+            "hvdssn:config=tiny,max_epochs=1", "--sequences", "--split", "group", "--seeds", "1",
+            "--device", "cpu", "--out", str(tmp_path / "runs"), "--json",
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output[result.output.index("{") :])
+    (model,) = doc["models"]
+    assert model["sequences"] is True
+    assert "mae_dx" in json.dumps(doc)
+
+
+def test_trunk_weights_come_from_a_local_safetensors_file(data, tmp_path):
+    from safetensors.torch import save_file
+
+    from assemblykit.models._hvdssn import ENCODERS
+
+    X, y, _ = data
+    torch.manual_seed(7)
+    trunk = ENCODERS["convnext"](CONFIGS["tiny"])
+    state = {k: v.contiguous() for k, v in trunk.state_dict().items()}
+    save_file({**state, "head.fc.weight": torch.zeros(3, 16)}, str(tmp_path / "v.safetensors"))
+    est = HVDSSNRegressor(
+        visual_weights=str(tmp_path / "v.safetensors"), lr=1e-12, max_epochs=1, **COMMON
+    ).fit(X, y)
+    for key, value in est.net_.module_.visual.trunk.state_dict().items():
+        if value.is_floating_point() and "running" not in key:
+            np.testing.assert_allclose(value.numpy(), state[key].numpy(), atol=1e-6)
+    save_file({"stem.0.weight": torch.zeros(1)}, str(tmp_path / "bad.safetensors"))
+    with pytest.raises(ConfigError, match="visual_weights"):
+        HVDSSNRegressor(visual_weights=str(tmp_path / "bad.safetensors"), **COMMON).fit(X, y)
