@@ -160,3 +160,69 @@ def mpcc(
             f"safety events {s['safety_violations']}"
         )
     typer.echo(f"wrote {doc['run_dir']}")
+
+
+@app.command()
+def caec(
+    model: list[str] = typer.Option(
+        None,
+        "--model",
+        help="HV-DSSN directory from train_caec_model (repeatable; the first is the proposed one).",
+    ),
+    trials: int = typer.Option(
+        100, "--trials", help="Start states per run (each run by every strategy)."
+    ),
+    runs: int = typer.Option(
+        10, "--runs", help="Runs (success_at mean and std over runs; t-tests)."
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of the start states and randomisation."),
+    no_baseline: bool = typer.Option(
+        False, "--no-baseline", help="Skip the caec-calibration-only row."
+    ),
+    max_attempts: int = typer.Option(10, "--max-attempts", help="Buckling iterations at most."),
+    max_cycles: int = typer.Option(
+        250, "--max-cycles", help="Servo cycles (8 ms) at most before the first press."
+    ),
+    max_force: float = typer.Option(40.0, "--max-force", help="Safety force limit [N]."),
+    time_limit: float = typer.Option(20.0, "--time-limit", help="Twin seconds per trial."),
+    workers: int = typer.Option(1, "--workers", help="Processes."),
+    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """CAEC (seed 002): 125 Hz 6-DoF servo on HV-DSSN predictions + buckling vs calibration-only."""
+    from assemblykit.control.caec import CaecTrialConfig, run_caec_trials
+    from assemblykit.errors import AssemblyKitError
+
+    try:
+        cfg = CaecTrialConfig(
+            models=list(model or []), trials=trials, runs=runs, seed=seed,
+            calibration_only=not no_baseline, max_attempts=max_attempts, max_cycles=max_cycles,
+            max_force_n=max_force, time_limit_s=time_limit, workers=workers, out=out,
+        )  # fmt: skip
+        doc = run_caec_trials(cfg, ray_address=ray_address, progress=not json_out)
+    except (AssemblyKitError, ValueError) as exc:
+        _fail(exc)
+    if json_out:
+        keys = (
+            "success_at",
+            "p_values",
+            "safety_violations",
+            "mean_abs_error",
+            "proposed",
+            "run_dir",
+        )
+        typer.echo(
+            json.dumps({k: doc[k] for k in keys} | {"strategies": doc["strategies"]}, indent=2)
+        )
+        return
+    for name, s in doc["strategies"].items():
+        at = "  ".join(
+            f"≤{k}: {v['mean']:.3f}±{(v['std'] if v['std'] is not None else float('nan')):.3f}"
+            for k, v in s["success_at"].items()
+        )
+        typer.echo(f"{name:40s} {at}  safety events {s['safety_violations']}")
+    for base, tests in doc["p_values"].items():
+        ps = "  ".join(f"≤{k}: p={v['p_value']}" for k, v in tests.items())
+        typer.echo(f"  {doc['proposed']} vs {base}: {ps}")
+    typer.echo(f"wrote {doc['run_dir']}")
