@@ -24,6 +24,14 @@ the force/torque target; the 20 ms cycle is printed as well).
 ``--dsnn`` times the seed-003 Siamese aligner's ``predict_step`` (the DSNN ``cpu`` config on
 two 96 px cameras, weights from a one-epoch fit on random images: latency does not depend
 on them) against seed 003's 43 ms response time (measured there on a GPU).
+
+``--hvdssn cpu [paper]`` times seed 002's HV-DSSN causal step (``predict_step``: the 18
+channels of the current observation with the reference, the previous prediction as the
+gating context; the reference features are cached while the reference images stay the same,
+as in the servo) against seed 002's 8 ms control cycle (125 Hz). Weights come from a
+one-epoch fit on random images (2 samples for the paper config; latency does not depend on
+them). The paper config (ConvNeXt-B + SE-ResNet-50, 256 px, 158 M parameters) is timed with
+torch only and over ``--dsnn-budget-s`` at most: on a CPU it takes seconds per step.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ import numpy as np
 
 CYCLE_MS = 20.0
 DSNN_TARGET_MS = 43.0
+HVDSSN_TARGET_MS = 8.0
 
 
 def _quick_model(tmp: str, spec: str) -> str:
@@ -176,6 +185,55 @@ def bench_dsnn(args) -> dict:
     return {"model": "dsnn:config=cpu", "kind": "predict_step", "rows": rows}
 
 
+def bench_hvdssn(args) -> dict:
+    from assemblykit.models._hvdssn import CONFIGS, HVDSSNOnnxStep, export_step_onnx
+    from assemblykit.registry import MODELS
+
+    rows = []
+    backends = ["torch", "onnx"] if args.backend == "both" else [args.backend]
+    for config in args.hvdssn:
+        _set_threads(max(args.threads))
+        size = CONFIGS[config].image_size
+        n_fit = 2 if config == "paper" else 8
+        rng = np.random.default_rng(0)
+        X = rng.integers(0, 256, (n_fit, 18, size, size), dtype=np.uint8)
+        y = rng.standard_normal((n_fit, 6)).astype(np.float32)
+        est = MODELS.create(
+            "hvdssn", config=config, max_epochs=1, batch_size=2, device="cpu", random_state=0,
+        ).fit(X, y, sequence_ids=np.zeros(n_fit, np.int64))  # fmt: skip
+        obs = X[0]
+        n = max(args.dsnn_repeats, 1)
+        what = f"hvdssn {config} config predict_step (18 x {size} x {size})"
+        with tempfile.TemporaryDirectory() as tmp:
+            for backend in backends if config != "paper" else ["torch"]:
+                for threads in args.threads:
+                    _set_threads(threads)
+                    if backend == "torch":
+                        state = [None]
+
+                        def call(state=state, est=est, obs=obs):
+                            _, state[0] = est.predict_step(obs, state[0])
+
+                    else:
+                        path = export_step_onnx(
+                            est, os.path.join(tmp, f"{config}.onnx"), example=X[:2]
+                        )
+                        model = HVDSSNOnnxStep(path, intra_op_threads=threads)
+                        state = [None]
+
+                        def call(state=state, model=model, obs=obs):
+                            _, state[0] = model.predict_step(obs, state[0])
+
+                    ms = _time_calls(call, n, warmup=3, budget_s=args.dsnn_budget_s)
+                    row = {
+                        "backend": backend, "threads": threads, "config": config,
+                        "n_parameters": est.n_parameters(), **_stats(ms, HVDSSN_TARGET_MS),
+                    }  # fmt: skip
+                    rows.append(row)
+                    _print_row(row, what)
+    return {"model": "hvdssn", "kind": "predict_step", "rows": rows}
+
+
 def _time_calls(fn, n: int, warmup: int = 5, budget_s: float = np.inf) -> np.ndarray:
     """``n`` timed calls [ms] after ``warmup``; fewer (at least 20) if ``budget_s`` runs out."""
     for _ in range(warmup):
@@ -186,7 +244,7 @@ def _time_calls(fn, n: int, warmup: int = 5, budget_s: float = np.inf) -> np.nda
         t0 = time.perf_counter()
         fn()
         out.append((time.perf_counter() - t0) * 1e3)
-        if len(out) >= 20 and time.perf_counter() - start > budget_s:
+        if len(out) >= min(20, n) and time.perf_counter() - start > budget_s:
             break
     return np.array(out)
 
@@ -222,9 +280,15 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--dsnn", action="store_true", help="time the DSNN cpu config instead")
     ap.add_argument("--dsnn-repeats", type=int, default=1000)
     ap.add_argument("--dsnn-budget-s", type=float, default=float("inf"), help="per setting")
+    ap.add_argument(
+        "--hvdssn", nargs="+", choices=["cpu", "paper", "tiny"], help="time HV-DSSN configs instead"
+    )
     ap.add_argument("--json", help="write the measurements here")
     args = ap.parse_args(argv)
-    res = bench_dsnn(args) if args.dsnn else bench_predictor(args)
+    if args.hvdssn:
+        res = bench_hvdssn(args)
+    else:
+        res = bench_dsnn(args) if args.dsnn else bench_predictor(args)
     res["cpus"] = os.cpu_count()
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
