@@ -275,6 +275,87 @@ def _mpcc(root: Path, rep: Report) -> None:
     rep.text(f"trial report: {run}/report.html")
 
 
+@stage("caec")
+def _caec(root: Path, rep: Report) -> None:
+    import numpy as np
+
+    from assemblykit.control.caec import CaecTrialConfig, run_caec_trials, train_caec_model
+    from assemblykit.data import load_dataset
+    from assemblykit.sim.caec import CaecConfig, plot_caec_samples, simulate_caec
+    from assemblykit.tasks.bench import BenchConfig, run_bench
+
+    data = root / "data" / "caec.h5"
+    cfg = CaecConfig.quick(n_episodes=12, samples_per_episode=6, height=32, width=32)
+    simulate_caec(cfg, data, workers=2, progress=False)
+    ds = load_dataset(data)
+    fig = plot_caec_samples(ds, root / "data" / "caec.png")
+    tiny = "config=tiny,max_epochs=2"
+    table1 = ["hv-vgg16-fc", "dssn-convnext-bilstm", "hvdssn"]
+    table2 = ["hvdssn-vision-only", "hvdssn-tactile-only", "hvdssn-equal", "hvdssn-concat"]
+    doc = run_bench(
+        BenchConfig(dataset=str(data), models=[f"{m}:{tiny}" for m in table1 + table2],
+                    split="group", seeds=2, sequences=True, device="cpu",
+                    out=str(root / "runs")),
+        progress=False,
+    )  # fmt: skip
+    rep.heading("CAEC (seed 002): tactile fingers, HV-DSSN, 125 Hz 6-DoF servo (tiny)")
+    rep.text(
+        f"{len(ds)} visuo-tactile samples ({cfg.n_episodes} alignment sequences) at 32 px from "
+        "the two eye-in-hand cameras and two 4 x 4 three-axis taxel pads (5 N grip, Gaussian "
+        "and impulsive taxel noise, Kalman-filtered). Seed 002 Table 1 rows (VGG-16+FC, "
+        "DSSN ConvNeXt+BiLSTM, the proposed HV-DSSN) and Table 2 fusions, tiny networks, 2 "
+        "epochs, 2 seeds, split by sequence: a demo of the pipeline, not of the accuracy. "
+        "The last row predicts, for each sequence, the median of the other sequences' "
+        "targets: a model below it has learned something."
+    )
+    axes = list(ds.target_names)
+
+    def cell(m: dict, a: str) -> str:
+        ci = m.get(f"mae_{a}_ci95")
+        return f"{m[f'mae_{a}']:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+
+    rows = [[m["spec"].split(":")[0], *[cell(m, a) for a in axes]] for m in doc["models"]]
+    base = np.zeros(len(axes))
+    for g in np.unique(ds.groups):
+        mine = ds.groups == g
+        base += np.abs(ds.targets[mine] - np.median(ds.targets[~mine], axis=0)).sum(axis=0)
+    rows.append(["(median of the other sequences)", *[f"{v:.3f}" for v in base / len(ds)]])
+    units = ds.target_units
+    rep.table(["model", *[f"{a} MAE [{u}]" for a, u in zip(axes, units, strict=True)]], rows)
+    rep.figure(fig, "one sequence: reference and current cameras, tactile images")
+    rep.text(f"bench report: {doc['run_dir']}/report.html")
+
+    models = []
+    for name in ("hvdssn", "hv-vgg16-fc"):
+        out = root / "runs" / f"caec-{name}"
+        train_caec_model(data, f"{name}:config=tiny,max_epochs=3", out, quick=True, device="cpu")
+        models.append(str(out))
+    trials = run_caec_trials(
+        CaecTrialConfig(models=models, trials=2, runs=3, seed=0, max_attempts=5, workers=2,
+                        out=str(root / "runs")),
+        progress=False,
+    )  # fmt: skip
+    rep.text(
+        "Closed loop: 3 runs x 2 start states (6-DoF disturbances up to 2.5 mm / 3 deg plus "
+        "an in-grasp kick), the same for every strategy; success after 1 and 5 buckling "
+        "iterations, mean over runs."
+    )
+    rep.table(
+        ["strategy", "success <= 1", "<= 5", "safety events"],
+        [[k, v["1"]["mean"], v["5"]["mean"], trials["safety_violations"][k]]
+         for k, v in trials["success_at"].items()],
+    )  # fmt: skip
+    run = Path(trials["run_dir"])
+    for name, caption in (
+        ("success_curves.png", "success vs buckling iterations, mean ± std over runs"),
+        ("gates.png", "gate values g_v, g_h over one alignment"),
+        ("tactile.png", "tactile images, raw and Kalman-filtered"),
+    ):
+        if (run / name).exists():
+            rep.figure(run / name, caption)
+    rep.text(f"trial report: {run}/report.html")
+
+
 @stage("teach")
 def _teach(root: Path, rep: Report) -> None:
     from assemblykit.teach.demonstrations import TeachConfig, record_demonstrations

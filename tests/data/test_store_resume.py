@@ -190,3 +190,19 @@ def test_corrupt_segment_is_a_clear_error_naming_it(tmp_path):
         DatasetWriter(out, _batch(0))
     with pytest.raises(FormatError, match="000001.h5"):
         load_dataset(tmp_path / "rec.h5.partial")
+
+
+def test_recorded_state_reads_headers_of_a_partial_folder_and_a_file(tmp_path):
+    from assemblykit.data._store import recorded_state
+
+    out = tmp_path / "rec.h5"
+    w = DatasetWriter(out, _batch(0))
+    partial = tmp_path / "rec.h5.partial"
+    assert recorded_state(partial) == ({"task": "test"}, 0)  # header only, nothing recorded
+    for i in range(3):
+        w.append(_batch(i), key=f"b{i}")
+    w.close(finalize=False)
+    assert recorded_state(partial) == ({"task": "test"}, len(_expected(3)))
+    w = DatasetWriter(out, _batch(0))
+    w.close()
+    assert recorded_state(out) == ({"task": "test"}, len(_expected(3)))

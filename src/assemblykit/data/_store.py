@@ -190,6 +190,29 @@ def load_dataset(path: str | Path) -> Dataset:
 _HEADER_JSON = "header.json"
 
 
+def recorded_state(path: str | Path) -> tuple[dict[str, Any], int]:
+    """``(meta, n_samples)`` of a dataset file or the ``.partial`` folder of an unfinished
+    recording, read from headers and shapes only (no sample data is loaded)."""
+    path = Path(path)
+    if path.is_dir():
+        header = _read_dir_header(path)
+        if header is None:
+            return {}, 0
+        n = 0
+        for seg in _segments(path):
+            try:
+                with _h5py().File(seg, "r") as f:
+                    n += int(f["X"].shape[0]) if "X" in f else 0
+            except (OSError, KeyError, RuntimeError) as exc:
+                raise FormatError(f"{seg}: segment of an unfinished recording ({exc})") from None
+        return dict(header.get("meta") or {}), n
+    f = _open_checked(path)
+    with f:
+        header = _read_header(f, path)
+        n = int(f["X"].shape[0]) if "X" in f else 0
+    return dict(header.get("meta") or {}), n
+
+
 def _fsync(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:

@@ -1334,18 +1334,12 @@ def _template(cfg: MpccConfig):
 
 
 def _file_state(path: Path) -> tuple[dict[str, Any], int]:
-    """(config, samples) of a finished or partial mpcc file, read from its header only."""
-    import h5py
+    """(config, samples) of a finished file or an unfinished recording's ``.partial``
+    folder, read from its headers only."""
+    from assemblykit.data._store import recorded_state
 
-    from assemblykit.errors import FormatError
-
-    try:
-        with h5py.File(path, "r") as f:
-            header = json.loads(f.attrs["header"])
-            n = int(f["X"].shape[0]) if "X" in f else 0
-    except (OSError, KeyError, ValueError) as exc:
-        raise FormatError(f"{path}: not an assemblykit dataset ({exc})") from None
-    return dict(header.get("meta", {}).get("config") or {}), n
+    meta, n = recorded_state(path)
+    return dict(meta.get("config") or {}), n
 
 
 def _collect(
