@@ -17,7 +17,6 @@ include other processes' turns (CPU-time figures are given where the script meas
 from __future__ import annotations
 
 import argparse
-import csv
 import datetime as _dt
 import json
 import os
@@ -138,67 +137,9 @@ def bench_latency_dsnn(tmp: Path) -> dict:
     return _json_of("control_latency.py", args, tmp)
 
 
-def _same_h5(a: Path, b: Path) -> bool:
-    import numpy as np
-
-    from assemblykit.data import Dataset
-
-    da, db = Dataset.load(a), Dataset.load(b)
-    pairs = [(da.X, db.X), (da.y, db.y), (da.targets, db.targets)]
-    return all(
-        (x is None and y is None) or (x is not None and y is not None and np.array_equal(x, y))
-        for x, y in pairs
-    )
-
-
-def bench_scale_simulate(tmp: Path) -> dict:
-    walls, cpus, files = {}, {}, {}
-    # 5 x 5 positions 2 mm apart with seed 001's full protocol (0.5 mm/s, 2000 ms hold):
-    # ~1.4 CPU s per episode, so the workers' start-up (a fresh interpreter each, ~3 CPU s)
-    # does not decide the ratio as it does for --quick (~0.1 CPU s per episode)
-    config = tmp / "peg-scale.toml"
-    config.write_text("grid_half_mm = 4.0\ngrid_step_mm = 2.0\n", encoding="utf-8")
-    for w in (1, 2):
-        files[w] = tmp / f"peg-w{w}.h5"
-        _, walls[str(w)] = _run(
-            [*CLI, "simulate", "peg", "--config", str(config), "--seed", "0", "--workers",
-             str(w), "--no-progress", "--out", str(files[w])]
-        )  # fmt: skip
-        cpus[str(w)] = LAST_CPU_S
-    return {
-        "wall_s": walls,
-        "cpu_s": cpus,
-        "load_average": os.getloadavg()[0],
-        "identical": _same_h5(files[1], files[2]),
-        "config": "5 x 5 positions, full protocol",
-    }
-
-
-def _csv_rows(run_dir: Path) -> list[dict]:
-    with open(run_dir / "results.csv", newline="", encoding="utf-8") as f:
-        return [{k: v for k, v in r.items() if "wall" not in k} for r in csv.DictReader(f)]
-
-
-def bench_scale_assemble(tmp: Path) -> dict:
-    walls, cpus, rows, success = {}, {}, {}, {}
-    for w in (1, 2):
-        out, walls[str(w)] = _run(
-            [*CLI, "assemble", "peg", "--trials", "40", "--seed", "0", "--strategy", "spiral",
-             "--strategy", "straight-descent", "--time-limit", "6", "--workers", str(w),
-             "--no-gif", "--json", "--out", str(tmp / f"assemble-w{w}")]
-        )  # fmt: skip
-        cpus[str(w)] = LAST_CPU_S
-        doc = json.loads(out[out.index("{") :])
-        rows[w] = _csv_rows(Path(doc["run_dir"]))
-        success[w] = {k: v["success_rate"] for k, v in doc["strategies"].items()}
-    return {
-        "wall_s": walls,
-        "cpu_s": cpus,
-        "load_average": os.getloadavg()[0],
-        "identical": rows[1] == rows[2],
-        "success_rate": success,
-        "config": "40 trials x spiral + straight-descent, 6 s limit",
-    }
+def bench_scaleout(tmp: Path) -> dict:
+    # `simulate peg` and `assemble peg` with 1 and 2 workers, outputs compared (scaleout.py)
+    return _json_of("scaleout.py", ["--workers", "2", "--trials", "40"], tmp)
 
 
 BENCHMARKS = {
@@ -211,8 +152,7 @@ BENCHMARKS = {
     "latency-dnn": bench_latency_dnn,
     "latency-cnn1d": bench_latency_cnn1d,
     "latency-dsnn": bench_latency_dsnn,
-    "scale-simulate": bench_scale_simulate,
-    "scale-assemble": bench_scale_assemble,
+    "scaleout": bench_scaleout,
 }
 
 
@@ -324,26 +264,24 @@ def rows_for(name: str, r: dict) -> list[list[str]]:
                     f"p99 ≤ {p['target_ms']:g} ms",
                     _yes(p["met"], f"p99 {p['p99_ms']:.2f} ms > {p['target_ms']:g} ms"),
                 ])  # fmt: skip
-    elif name.startswith("scale"):
-        cmd = "simulate peg" if name == "scale-simulate" else "assemble peg"
-        w1, w2 = r["wall_s"]["1"], r["wall_s"]["2"]
-        speed = w1 / w2
-        c1, c2 = r["cpu_s"]["1"], r["cpu_s"]["2"]
-        load = r.get("load_average", meta_load())
-        gap = f"{speed:.2f}x, identical results: {'yes' if r['identical'] else 'NO'}"
-        if speed < 1.2 and load > (os.cpu_count() or 1):
-            gap += f"; load average {load:.1f} on {os.cpu_count()} cores: no idle core to use"
-        out.append([
-            f"`{cmd}` wall time, --workers 2 ({r['config']}) [s] (CPU s: {c2:.1f} vs {c1:.1f})",
-            _f(w2), f"--workers 1 {_f(w1)}", f"{speed:.2f}x speed-up",
-            "≥ 1.2x, identical results",
-            "yes (identical results)" if speed >= 1.2 and r["identical"] else f"no: {gap}",
-        ])  # fmt: skip
+    elif name == "scaleout":
+        w = str(r["workers"][-1])
+        load = max(r["load_average"]["start"][0], r["load_average"]["end"][0])
+        for part in ("simulate", "assemble"):
+            v = r[part]
+            w1, wn = v["wall_s"]["1"], v["wall_s"][w]
+            speed = w1 / wn
+            gap = f"{speed:.2f}x, identical results: {'yes' if v['identical'] else 'NO'}"
+            if speed < 1.2 and load > r["cpus"]:
+                gap += f"; load average {load:.1f} on {r['cpus']} cores: no idle core to use"
+            out.append([
+                f"`{part} peg` wall time, --workers {w} ({v['config']}) [s] "
+                f"(CPU s: {v['cpu_s'][w]:.1f} vs {v['cpu_s']['1']:.1f})",
+                _f(wn), f"--workers 1 {_f(w1)}", f"{speed:.2f}x speed-up",
+                "≥ 1.2x, identical results",
+                "yes (identical results)" if speed >= 1.2 and v["identical"] else f"no: {gap}",
+            ])  # fmt: skip
     return out
-
-
-def meta_load() -> float:
-    return os.getloadavg()[0]
 
 
 HVDSSN_ROW = [
@@ -400,8 +338,9 @@ def write_markdown(results: dict, errors: dict, path: Path, meta: dict) -> None:
         "strategy decision, safety checks; physics excluded) after 20 warm-up cycles; the DSNN "
         "rows time `predict_step` on one image pair (up to 1000 calls or 45 s per setting, 5 warm-up). Training rows use "
         "skorch's per-epoch duration, first epoch excluded (`benchmarks/throughput.py "
-        "training`). Scale-out rows time the CLI commands end to end (process start included) "
-        "and compare the datasets / per-trial CSVs of the two runs.",
+        "training`). Scale-out rows (`benchmarks/scaleout.py`) time the CLI commands end to end "
+        "(process start included, one thread per process) and compare the datasets / "
+        "per-trial CSVs of the two runs.",
         "",
     ]
     path.write_text("\n".join(lines), encoding="utf-8")
@@ -442,9 +381,13 @@ def main(argv: list[str] | None = None) -> Path:
     if args.only and out.with_suffix(".json").is_file():
         # a partial run updates its rows; the others keep the figures of the last full run
         old = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
-        kept = {k: v for k, v in old.get("results", {}).items() if k not in names}
+        kept = {
+            k: v for k, v in old.get("results", {}).items() if k not in names and k in BENCHMARKS
+        }
         results = {**kept, **results}
-        errors = {k: v for k, v in old.get("errors", {}).items() if k not in results} | errors
+        errors = {
+            k: v for k, v in old.get("errors", {}).items() if k not in results and k in BENCHMARKS
+        } | errors
         meta["rerun"] = {"names": names, "date": meta["date"]}
         meta = {**old.get("meta", {}), "rerun": meta["rerun"]}
     raw = {"meta": meta, "results": results, "errors": errors}

@@ -79,7 +79,7 @@ def peg_ref(tmp_path_factory):
 
 
 def _simulate(out: Path, toml: Path) -> list[str]:
-    return ["simulate", "peg", "--out", out, "--config", toml, "--no-progress"]
+    return ["simulate", "peg", "--out", out, "--config", toml, "--no-progress", "--workers", "1"]
 
 
 def _assert_same_peg(a: Path, b: Path) -> None:
@@ -271,7 +271,7 @@ def test_regression_bench_interrupted_in_process_resumes_to_identical_metrics(
 
 def _tune(dataset: Path, out: Path, *extra) -> list[str]:
     return ["tune", "--dataset", dataset, "--trials", "2", "--epochs", "2", "--window", "5",
-            "--device", "cpu", "--out", out, "--json", *extra]  # fmt: skip
+            "--device", "cpu", "--out", out, "--json", "--workers", "1", *extra]  # fmt: skip
 
 
 def test_tune_sigterm_after_a_trial_and_resume_gives_identical_results(peg_ref, tmp_path):

@@ -8,6 +8,25 @@ import typer
 
 app = typer.Typer(help="Run the digital twin's data-collection protocols.", no_args_is_help=True)
 
+# as assemblykit.sim.record.AUTO_WORKERS / WORKERS_HELP: not imported here, since that
+# loads every scene (MuJoCo) and this module is imported for `assemblykit --help`
+AUTO = "auto"
+WORKERS_HELP = (
+    "Worker processes: 'auto' (one per CPU this process may use) or N >= 1. The results "
+    "are identical for any count."
+)
+
+
+def _workers(workers: str) -> int:
+    """``--workers`` resolved (``auto`` -> the usable CPUs); a bad value is a usage error."""
+    from assemblykit.errors import ConfigError
+    from assemblykit.sim.record import resolve_workers
+
+    try:
+        return resolve_workers(workers)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--workers") from None
+
 
 def _write_config(config_dict: dict, out: Path) -> Path:
     import tomli_w
@@ -17,6 +36,10 @@ def _write_config(config_dict: dict, out: Path) -> Path:
     tmp.write_bytes(tomli_w.dumps(config_dict).encode())
     tmp.replace(path)
     return path
+
+
+def _where(workers: int, ray_address: str | None) -> str:
+    return f"Ray cluster {ray_address}" if ray_address is not None else f"{workers} worker(s)"
 
 
 def _samples_already_recorded(out: Path) -> int:
@@ -88,7 +111,7 @@ def btb(
     quick: bool = typer.Option(
         False, "--quick", help="Small run: 0.04 mm grid, one push per point."
     ),
-    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
+    workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file with BtbConfig fields."),
@@ -100,8 +123,12 @@ def btb(
     from assemblykit.sim.btb import BtbConfig, episode_params, simulate_btb
 
     cfg = _resolve_config(BtbConfig, quick, config, seed)
+    workers = _workers(workers)
     n = len(episode_params(cfg)[0])
-    typer.echo(f"btb: {n} pushes, {cfg.episode_duration_s * 1e3:.0f} ms simulated each -> {out}")
+    typer.echo(
+        f"btb: {n} pushes, {cfg.episode_duration_s * 1e3:.0f} ms simulated each, "
+        f"{_where(workers, ray_address)} -> {out}"
+    )
     before = _samples_already_recorded(out)
     t0 = time.perf_counter()
     ds = simulate_btb(cfg, out, workers=workers, ray_address=ray_address, progress=progress)
@@ -111,7 +138,8 @@ def btb(
     figs = _class_figures(ds, out)
     typer.echo(
         f"btb: {len(ds)} series of {ds.length} in {wall:.1f} s wall; "
-        f"{sim_s / wall:.3f} simulated s per wall s ({len(ds) - before} pushes simulated now)"
+        f"{sim_s / wall:.3f} simulated s per wall s ({len(ds) - before} pushes simulated now, "
+        f"{workers} worker(s))"
     )
     typer.echo(f"btb: class counts {ds.describe().get('class_counts')}; config {cfg_path}")
     for p in figs:
@@ -124,7 +152,7 @@ def peg(
     quick: bool = typer.Option(
         False, "--quick", help="Small run: 5 x 5 positions 10 mm apart, 2 mm/s, 500 ms hold."
     ),
-    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
+    workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file with PegConfig fields."),
@@ -135,8 +163,12 @@ def peg(
     from assemblykit.sim.peg import PegConfig, plot_peg_traces, simulate_peg, traces_path
 
     cfg = _resolve_config(PegConfig, quick, config, seed)
+    workers = _workers(workers)
     n = len(cfg.grid()) * cfg.repeats
-    typer.echo(f"peg: {n} episodes, physics step {cfg.timestep * 1e3:g} ms -> {out}")
+    typer.echo(
+        f"peg: {n} episodes, physics step {cfg.timestep * 1e3:g} ms, "
+        f"{_where(workers, ray_address)} -> {out}"
+    )
     ds = simulate_peg(
         cfg, out, workers=workers, ray_address=ray_address, progress=progress, verbose=False
     )
@@ -160,7 +192,7 @@ def mpcc(
     quick: bool = typer.Option(
         False, "--quick", help="Small run: 4 episodes x 5 deviation pairs at 96 x 96."
     ),
-    workers: int = typer.Option(1, "--workers", min=1, help="Rendering processes."),
+    workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file with MpccConfig fields."),
@@ -170,9 +202,11 @@ def mpcc(
     from assemblykit.sim.mpcc import MpccConfig, plot_mpcc_samples, simulate_mpcc
 
     cfg = _resolve_config(MpccConfig, quick, config, seed)
+    workers = _workers(workers)
     typer.echo(
         f"mpcc: {cfg.n_samples} samples ({cfg.n_episodes} episodes x {cfg.samples_per_episode}), "
-        f"{cfg.connector} connector, {cfg.height}x{cfg.width} images -> {out}"
+        f"{cfg.connector} connector, {cfg.height}x{cfg.width} images, "
+        f"{_where(workers, ray_address)} -> {out}"
     )
     ds = simulate_mpcc(
         cfg, out, workers=workers, ray_address=ray_address, progress=progress, verbose=False
@@ -196,7 +230,7 @@ def caec(
     quick: bool = typer.Option(
         False, "--quick", help="Small run: 4 episodes x 8 samples at 64 x 64."
     ),
-    workers: int = typer.Option(1, "--workers", min=1, help="Rendering processes."),
+    workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
     seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file with CaecConfig fields."),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -205,10 +239,11 @@ def caec(
     from assemblykit.sim.caec import CaecConfig, plot_caec_samples, simulate_caec
 
     cfg = _resolve_config(CaecConfig, quick, config, seed)
+    workers = _workers(workers)
     typer.echo(
         f"caec: {cfg.n_samples} samples ({cfg.n_episodes} episodes x {cfg.samples_per_episode}), "
         f"{cfg.connector} connector, {cfg.height}x{cfg.width} images, "
-        f"{cfg.tactile_window} taxel samples at 125 Hz -> {out}"
+        f"{cfg.tactile_window} taxel samples at 125 Hz, {_where(workers, None)} -> {out}"
     )
     ds = simulate_caec(cfg, out, workers=workers, progress=progress)
     cfg_path = _write_config(cfg.to_dict(), out)

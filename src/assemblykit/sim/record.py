@@ -31,6 +31,7 @@ Example
 from __future__ import annotations
 
 import multiprocessing
+import os
 import shutil
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -40,7 +41,73 @@ from typing import Any
 
 from assemblykit.errors import ConfigError, DataError
 
-__all__ = ["episode_keys", "run_episodes"]
+__all__ = [
+    "AUTO_WORKERS",
+    "WORKERS_HELP",
+    "available_cpus",
+    "episode_keys",
+    "resolve_workers",
+    "run_episodes",
+]
+
+#: The default of every ``--workers`` option: one process per CPU this process may use.
+AUTO_WORKERS = "auto"
+#: The help text of every command's ``--workers`` option.
+WORKERS_HELP = (
+    "Worker processes: 'auto' (one per CPU this process may use) or N >= 1. The results "
+    "are identical for any count."
+)
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on: its affinity mask (``os.sched_getaffinity``, which
+    honours ``taskset`` and container CPU sets) where the OS has one, else ``os.cpu_count()``."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def resolve_workers(workers: int | str | None) -> int:
+    """The number of worker processes ``workers`` asks for.
+
+    Parameters
+    ----------
+    workers : int, "auto", None or a decimal string
+        ``"auto"`` or ``None``: :func:`available_cpus`; an int >= 1 (or its decimal
+        string, as a command line gives it): that many.
+
+    Returns
+    -------
+    int
+        >= 1.
+
+    Raises
+    ------
+    ConfigError
+        Anything else (0, negative numbers, bools, floats, other strings).
+
+    Examples
+    --------
+    >>> resolve_workers(3)
+    3
+    >>> resolve_workers("auto") == available_cpus()
+    True
+    """
+    if workers is None:
+        return available_cpus()
+    if isinstance(workers, str):
+        text = workers.strip().lower()
+        if text == AUTO_WORKERS:
+            return available_cpus()
+        if text.isdigit() and int(text) >= 1:
+            return int(text)
+    elif isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1:
+        return int(workers)
+    raise ConfigError(
+        f"workers must be 'auto' (one per CPU: {available_cpus()} here) or an int >= 1, "
+        f"got {workers!r}"
+    )
 
 
 def episode_keys(n: int, prefix: str = "ep") -> list[str]:
@@ -95,7 +162,7 @@ def run_episodes(
     out: str | Path | None = None,
     template: Any = None,
     keys: Sequence[str] | None = None,
-    workers: int = 1,
+    workers: int | str | None = 1,
     ray_address: str | None = None,
     progress: bool = True,
     description: str = "episodes",
@@ -119,9 +186,10 @@ def run_episodes(
         resuming, else the first episode's result.
     keys : sequence of str, optional
         One unique key per episode (default ``ep000000``...). Resuming matches on keys.
-    workers : int, default 1
+    workers : int or "auto", default 1
         Processes (``ProcessPoolExecutor`` with the "spawn" start method, safe with MuJoCo
-        and threads); 1 runs in this process.
+        and threads), through :func:`resolve_workers` (``"auto"``: one per CPU); 1 runs in
+        this process. The results do not depend on it.
     ray_address : str, optional
         Run on Ray (``"auto"``, ``"local"``, ``"ray://host:10001"``); needs ``pip install ray``.
     progress : bool, default True
@@ -156,8 +224,10 @@ def run_episodes(
         raise ConfigError(f"run_episodes: {len(keys)} keys for {n} params")
     if len(set(keys)) != n:
         raise ConfigError("run_episodes: keys must be unique")
-    if not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"run_episodes: workers must be an int >= 1, got {workers!r}")
+    try:
+        workers = resolve_workers(workers)
+    except ConfigError as exc:
+        raise ConfigError(f"run_episodes: {exc}") from None
 
     if journal is not None and out is not None:
         raise ConfigError("run_episodes: give out (Dataset results) or journal, not both")
@@ -207,7 +277,8 @@ def run_episodes(
     guard = interruptible(total=n, done=n - len(todo), what="episodes")
     if journal is not None:
         guard = journal.interruptible()
-        guard.total = n
+        if guard.total is None:  # the journal's own total is the whole run's
+            guard.total = n
     # Nothing is kept without out or journal: then signals keep their usual effect.
     keeps = out_path is not None or journal is not None
     try:
@@ -232,14 +303,31 @@ def run_episodes(
     return results
 
 
-def _ignore_stop_signals() -> None:
-    # Ctrl-C in a terminal (or a SIGTERM to the process group) reaches every process:
-    # workers leave it to the parent, which lets the running episodes finish, keeps them
-    # and stops cleanly.
-    import signal
+def _watch_parent(parent: int, interval: float = 0.2) -> None:
+    import time
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    while True:
+        time.sleep(interval)
+        if os.getppid() != parent:  # reparented: the parent was killed (SIGKILL, OOM)
+            os._exit(1)
+
+
+def _worker_init(parent: int, graceful: bool) -> None:
+    """Set up a pool worker: end it when the parent dies; with ``graceful`` leave
+    SIGINT/SIGTERM to the parent.
+
+    Ctrl-C in a terminal (or a SIGTERM to the process group) reaches every process: the
+    workers leave it to the parent, which lets the running episodes finish, keeps them and
+    stops cleanly. A parent killed outright cannot shut its pool down, and its workers
+    would wait for work forever (holding its stdout and stderr open): they watch it.
+    """
+    import signal
+    import threading
+
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if graceful:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _run_pool(fn, params, todo, workers, finished, advance, graceful: bool) -> None:
@@ -249,7 +337,8 @@ def _run_pool(fn, params, todo, workers, finished, advance, graceful: bool) -> N
     ex = ProcessPoolExecutor(
         max_workers=min(workers, len(todo)),
         mp_context=ctx,
-        initializer=_ignore_stop_signals if graceful else None,
+        initializer=_worker_init,
+        initargs=(os.getpid(), graceful),
     )
     stop: Interrupted | None = None
     try:

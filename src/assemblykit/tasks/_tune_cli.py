@@ -8,6 +8,12 @@ from __future__ import annotations
 
 import typer
 
+# as assemblykit.sim.record.WORKERS_HELP (not imported here: it would load the scenes)
+WORKERS_HELP = (
+    "Worker processes: 'auto' (one per CPU this process may use) or N >= 1. The results "
+    "are identical for any count."
+)
+
 
 def tune(
     dataset: str = typer.Option(..., "--dataset", help="Peg dataset (.h5 from `simulate peg`)."),
@@ -23,8 +29,12 @@ def tune(
     window: int = typer.Option(10, "--window", help="Samples per input window (10 = 20 ms)."),
     seed: int = typer.Option(0, "--seed"),
     device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
+    workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     ray_address: str = typer.Option(
-        None, "--ray-address", help="Run trials with Ray Tune + Optuna search."
+        None,
+        "--ray-address",
+        help="Run the trials as Ray tasks on this cluster (auto | local | ray://HOST:10001); "
+        "same results as local.",
     ),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     resume: str = typer.Option(
@@ -45,6 +55,7 @@ def tune(
     from pathlib import Path
 
     from assemblykit.errors import AssemblyKitError, ConfigError
+    from assemblykit.sim.record import resolve_workers
     from assemblykit.tasks.tune import TuneConfig, run_tune, tune_json
 
     try:
@@ -54,7 +65,16 @@ def tune(
         )  # fmt: skip
         if resume is not None and not Path(resume).is_dir():
             raise ConfigError(f"--resume {resume}: no such run directory")
-        doc = run_tune(cfg, ray_address=ray_address, progress=not json_out, run_dir=resume)
+        try:
+            n_workers = resolve_workers(workers)
+        except ConfigError as exc:
+            raise ConfigError(f"--workers: {exc}") from None
+        where = f"Ray cluster {ray_address}" if ray_address else f"{n_workers} worker(s)"
+        typer.echo(f"tune: {trials} trials of {model} on {where}", err=True)
+        doc = run_tune(
+            cfg, ray_address=ray_address, workers=n_workers, progress=not json_out,
+            run_dir=resume,
+        )  # fmt: skip
     except (AssemblyKitError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

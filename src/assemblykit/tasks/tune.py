@@ -8,9 +8,18 @@ learning rate, kernel size 3–9, dense units 32–512 and dropout 0–0.5.
 
 Samplers: ``random`` (Optuna's RandomSampler, the paper's random search) or ``tpe``
 (Tree-structured Parzen Estimator). The objective is the validation MAE [mm] of a
-regressor (minimised) or the validation accuracy of a classifier (maximised). With
-``ray_address`` the trials run on a Ray cluster through Ray Tune with Optuna search (Ray is
-imported only then; a clear error says how to install it).
+regressor (minimised) or the validation accuracy of a classifier (maximised).
+
+Workers: the trials run on a process pool (``workers``, default ``"auto"``: one process
+per CPU) or, with ``ray_address``, as Ray tasks (Ray is imported only then; a clear error
+says how to install it), through :func:`assemblykit.sim.record.run_episodes`. The results
+are the same for any worker count and on Ray: the sampler draws the trials in waves whose
+sizes do not depend on the workers (``random``: one wave of all trials, since its draws
+do not depend on the values; ``tpe``: its ``TPE_STARTUP`` random start-up trials as one
+wave, then one trial at a time, each seeing every value before it), the parameters are
+drawn in the same order as a sequential ``study.optimize`` draws them, every fit is
+seeded, and every trial runs with one torch thread (a float sum over another thread count
+rounds differently).
 
 The best configuration is refitted on train + validation and scored on the test part; the
 run directory then holds ``trials.csv`` (one row per trial), ``best.json`` / ``best.toml``
@@ -23,8 +32,8 @@ Interrupted work: each finished trial goes to the run's journal (``journal.jsonl
 (exit code 130 / 143); the same command run again resumes the newest unfinished run of
 the same configuration under ``out`` (or ``run_dir``): the finished trials are replayed
 through the seeded sampler without refitting, so the remaining trials, the best
-configuration and the test scores are those of an uninterrupted run. (Local Optuna runs;
-``ray_address`` runs are not journalled.)
+configuration and the test scores are those of an uninterrupted run. With workers, the
+trials already running when the signal came are finished and kept too.
 """
 
 from __future__ import annotations
@@ -40,10 +49,21 @@ import numpy as np
 from assemblykit._io import json_safe, write_csv, write_json
 from assemblykit.config import Config
 from assemblykit.errors import ConfigError
+from assemblykit.sim.record import run_episodes
 
-__all__ = ["SAMPLERS", "TuneConfig", "best_spec", "run_tune", "suggest"]
+__all__ = [
+    "SAMPLERS",
+    "TPE_STARTUP",
+    "TuneConfig",
+    "best_spec",
+    "run_tune",
+    "suggest",
+    "trial_waves",
+]
 
 SAMPLERS = ("random", "tpe")
+#: Random start-up trials of the ``tpe`` sampler (Optuna's default); they run as one wave.
+TPE_STARTUP = 10
 TUNABLE = ("dnn-regression", "dnn-classifier", "cnn1d")
 
 
@@ -144,16 +164,36 @@ def run_tune(
     cfg: TuneConfig,
     *,
     ray_address: str | None = None,
+    workers: int | str | None = "auto",
     progress: bool = True,
     run_dir: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Run the search ``cfg`` describes; returns the document saved as ``metrics.json``."""
+    """Run the search ``cfg`` describes; returns the document saved as ``metrics.json``.
+
+    Parameters
+    ----------
+    cfg : TuneConfig
+        The search.
+    ray_address : str, optional
+        Run the trials as Ray tasks on this cluster (``"auto"``, ``"local"``,
+        ``"ray://host:10001"``); needs ``pip install ray``.
+    workers : int or "auto", default "auto"
+        Trial processes (:func:`assemblykit.sim.record.resolve_workers`); 1 fits in this
+        process. The results do not depend on it (nor on ``ray_address``), so it is not
+        part of the run's configuration: a run may be resumed with another count.
+    progress : bool, default True
+        Show a progress bar.
+    run_dir : path, optional
+        Run directory (resumed when it holds an unfinished run of ``cfg``).
+    """
     import optuna
 
     from assemblykit.registry import MODELS, parse_spec
+    from assemblykit.sim.record import resolve_workers
     from assemblykit.tasks.bench import open_run
     from assemblykit.tasks.peg import train_predictor
 
+    n_workers = resolve_workers(workers)  # a bad value fails before a run directory exists
     name, _ = parse_spec(cfg.model)
     kind = "regressor" if MODELS.get(name).tags.get("kind") == "regressor" else "classifier"
     ds, parts = _data(cfg)
@@ -166,42 +206,42 @@ def run_tune(
         sampler = (
             optuna.samplers.RandomSampler(seed=cfg.seed)
             if cfg.sampler == "random"
-            else optuna.samplers.TPESampler(seed=cfg.seed)
+            else optuna.samplers.TPESampler(seed=cfg.seed, n_startup_trials=TPE_STARTUP)
         )
-        rows: list[dict[str, Any]] = []
         t_all = time.perf_counter()
-        if ray_address is not None:
-            rows = _run_ray(cfg, name, kind, parts, direction, sampler, ray_address)
-        else:
-            optuna.logging.set_verbosity(optuna.logging.WARNING)
-            study = optuna.create_study(direction=direction, sampler=sampler)
-
-            def objective(trial):
-                params = suggest(trial, name)
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        study = optuna.create_study(direction=direction, sampler=sampler)
+        rows: list[dict[str, Any]] = []
+        base = {"config": cfg.to_dict(), "name": name, "kind": kind, "parts": parts[:2]}
+        for size in trial_waves(cfg.sampler, cfg.trials):
+            # ask and draw one trial after the other: the order a sequential optimize uses
+            asked = []
+            for _ in range(size):
+                trial = study.ask()
+                asked.append((trial, suggest(trial, name)))
+            uids = [f"trial {t.number}" for t, _ in asked]
+            for (trial, params), uid in zip(asked, uids, strict=True):
                 spec = best_spec(name, params, cfg.epochs)
-                uid = f"trial {trial.number}"
-                if uid in journal:  # finished before an interruption: replayed, not refitted
-                    row = journal.get(uid)
-                    if row["spec"] != spec:
-                        raise ConfigError(
-                            f"{run}: trial {trial.number} was {row['spec']} but the sampler now "
-                            f"draws {spec}; the run cannot be resumed, start a new one"
-                        )
-                    rows.append(row)
-                    return row["value"]
-                t0 = time.perf_counter()
-                value, score = _objective_value(name, kind, params, parts, cfg, seed=cfg.seed)
-                row = {"trial": trial.number, "value": value, "seconds": time.perf_counter() - t0,
-                       "spec": spec, **params, **{f"val_{k}": v for k, v in score.items() if not isinstance(v, list)}}  # fmt: skip
+                if uid in journal and journal.get(uid)["spec"] != spec:
+                    raise ConfigError(
+                        f"{run}: trial {trial.number} was {journal.get(uid)['spec']} but the "
+                        f"sampler now draws {spec}; the run cannot be resumed, start a new one"
+                    )
+            # finished before an interruption: replayed from the journal, not refitted
+            done = run_episodes(
+                _tune_trial,
+                [{**base, "trial": t.number, "params": p} for t, p in asked],
+                keys=uids,
+                workers=n_workers,
+                ray_address=ray_address,
+                progress=progress and size > 1,
+                description=f"tune {name}",
+                journal=journal,
+            )
+            for (trial, _), row in zip(asked, done, strict=True):
                 rows.append(row)
-                write_csv(run / "trials.csv", rows)
-                journal.record(uid, row)  # may stop here (SIGINT/SIGTERM)
-                return value
-
-            # Replaying the finished trials through the same seeded sampler draws exactly the
-            # parameters an uninterrupted run draws next (TPE also sees the same values).
-            study.optimize(objective, n_trials=cfg.trials, show_progress_bar=progress)
-        write_csv(run / "trials.csv", rows)
+                study.tell(trial, row["value"])
+            write_csv(run / "trials.csv", rows)
         best = (min if direction == "minimize" else max)(rows, key=lambda r: r["value"])
         spec = best["spec"]
         # refit the best configuration on train + validation, score on test, keep it
@@ -241,7 +281,7 @@ def run_tune(
                 "dataset": cfg.dataset,
                 "model": name,
                 "sampler": cfg.sampler,
-                "backend": "ray-tune+optuna" if ray_address else "optuna",
+                "backend": f"optuna+ray {ray_address}" if ray_address else "optuna",
                 "trials": rows,
                 "best": best_doc,
                 "n_train_episodes": ntr,
@@ -269,48 +309,37 @@ def _report(run: Path, doc: dict[str, Any], kind: str) -> None:
     rep.write(run)
 
 
-def _run_ray(cfg, name, kind, parts, direction, sampler, address) -> list[dict[str, Any]]:
+def trial_waves(sampler: str, trials: int) -> list[int]:
+    """Sizes of the groups of trials drawn together (run in parallel), independent of
+    the workers: ``random`` draws without looking at values, ``tpe`` only after its
+    start-up trials.
+
+    >>> trial_waves("random", 10), trial_waves("tpe", 12)
+    ([10], [10, 1, 1])
+    """
+    if sampler == "random":
+        return [trials]
+    first = min(trials, TPE_STARTUP)
+    return [first] + [1] * (trials - first)
+
+
+def _tune_trial(p: dict[str, Any]) -> dict[str, Any]:
+    """Fit and score one trial (top level: runs in worker processes and on Ray)."""
+    import torch
+
+    cfg = TuneConfig.from_dict(p["config"])
+    name, kind, params = p["name"], p["kind"], p["params"]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the same float sums in this process, a worker or a Ray node
     try:
-        import ray
-        from ray import tune
-        from ray.tune.search.optuna import OptunaSearch
-    except ImportError:
-        raise ConfigError(
-            "--ray-address needs Ray Tune, which is not installed: pip install 'ray[tune]'"
-        ) from None
-    if not ray.is_initialized():
-        ray.init(address=None if address == "local" else address, ignore_reinit_error=True)
-
-    def space(trial):
-        suggest(trial, name)
-
-    def trainable(config):
-        params = _params_from_optuna(name, config)
-        value, _ = _objective_value(name, kind, params, parts, cfg, seed=cfg.seed)
-        return {"value": value}
-
-    search = OptunaSearch(
-        space=space,
-        metric="value",
-        mode="min" if direction == "minimize" else "max",
-        sampler=sampler,
-    )
-    tuner = tune.Tuner(
-        trainable, tune_config=tune.TuneConfig(search_alg=search, num_samples=cfg.trials)
-    )
-    results = tuner.fit()
-    rows = []
-    for i, r in enumerate(results):
-        params = _params_from_optuna(name, r.config)
-        rows.append(
-            {
-                "trial": i,
-                "value": r.metrics["value"],
-                "spec": best_spec(name, params, cfg.epochs),
-                **params,
-            }
-        )
-    return rows
+        t0 = time.perf_counter()
+        value, score = _objective_value(name, kind, params, p["parts"], cfg, seed=cfg.seed)
+        seconds = time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(threads)
+    return {"trial": p["trial"], "value": value, "seconds": seconds,
+            "spec": best_spec(name, params, cfg.epochs), **params,
+            **{f"val_{k}": v for k, v in score.items() if not isinstance(v, list)}}  # fmt: skip
 
 
 def tune_json(doc: dict[str, Any]) -> str:
