@@ -6,6 +6,8 @@ import json
 
 import typer
 
+from assemblykit.sim.record import WORKERS_HELP, resolve_workers
+
 app = typer.Typer(help="Closed-loop assembly trials on the digital twin.", no_args_is_help=True)
 
 
@@ -29,7 +31,7 @@ def peg(
     error_mm: float = typer.Option(20.0, "--error-mm", help="Start errors uniform in ±this [mm]."),
     time_limit: float = typer.Option(15.0, "--time-limit", help="Seconds per trial."),
     max_force: float = typer.Option(40.0, "--max-force", help="Safety force limit [N]."),
-    workers: int = typer.Option(1, "--workers", help="Processes."),
+    workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     no_gif: bool = typer.Option(False, "--no-gif", help="Skip the rendered example GIF."),
@@ -43,6 +45,7 @@ def peg(
     from assemblykit.errors import AssemblyKitError
 
     try:
+        workers = resolve_workers(workers)
         names = list(strategy) if strategy else (
             ["search-and-hop", "search-and-insert", "spiral", "straight-descent"] if model else ["spiral", "straight-descent"]
         )  # fmt: skip
@@ -77,7 +80,7 @@ def btb(
     max_force: float = typer.Option(
         40.0, "--max-force", help="Force limit per push [N] (seed 000: 40 N)."
     ),
-    workers: int = typer.Option(1, "--workers", help="Processes."),
+    workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
     out: str = typer.Option("runs", "--out"),
     predictor: str = typer.Option(
@@ -90,6 +93,7 @@ def btb(
     from assemblykit.errors import AssemblyKitError
 
     try:
+        workers = resolve_workers(workers)
         doc = run_btb_trials(
             model, trials=trials, seed=seed, max_force_n=max_force, workers=workers,
             ray_address=ray_address, out=out, progress=not json_out, predictor=predictor,
@@ -125,7 +129,7 @@ def mpcc(
     friction: float = typer.Option(
         None, "--friction", help="Pin/hole friction of the trial scene (default: the dataset's)."
     ),
-    workers: int = typer.Option(1, "--workers", help="Processes."),
+    workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -135,6 +139,7 @@ def mpcc(
     from assemblykit.errors import AssemblyKitError
 
     try:
+        workers = resolve_workers(workers)
         cfg = MpccTrialConfig(
             models=list(model or []), trials=trials, seed=seed, calibration_only=not no_baseline,
             max_attempts=max_attempts, max_force_n=max_force, workers=workers, out=out,
@@ -185,7 +190,7 @@ def caec(
     ),
     max_force: float = typer.Option(40.0, "--max-force", help="Safety force limit [N]."),
     time_limit: float = typer.Option(20.0, "--time-limit", help="Twin seconds per trial."),
-    workers: int = typer.Option(1, "--workers", help="Processes."),
+    workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -195,6 +200,7 @@ def caec(
     from assemblykit.errors import AssemblyKitError
 
     try:
+        workers = resolve_workers(workers)
         cfg = CaecTrialConfig(
             models=list(model or []), trials=trials, runs=runs, seed=seed,
             calibration_only=not no_baseline, max_attempts=max_attempts, max_cycles=max_cycles,
