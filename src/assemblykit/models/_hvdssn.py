@@ -107,6 +107,7 @@ from assemblykit.models._siamese import (
     _SequenceNet,
     _sequences,
     _silent,
+    sequences_per_batch,
 )
 from assemblykit.models._torch_base import (
     _COMMON_RULES,
@@ -709,7 +710,8 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         Local safetensors state dicts of the trunks to start from (default: random init).
     max_epochs : int, default=100
     batch_size : int, default=8
-        Sequences per batch.
+        Samples per optimiser step; with ``sequence_ids`` whole sequences of about that
+        many samples in all (:func:`assemblykit.models._siamese.sequences_per_batch`).
     lr : float or None, default=1e-4
         §4.4.1's learning rate (Adam).
     optimizer : {"adam", "sgd"}, default="adam"
@@ -798,7 +800,7 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
             optimizer=optimizer,
             optimizer__weight_decay=float(self.weight_decay),
             lr=default_lr if self.lr is None else float(self.lr),
-            batch_size=int(self.batch_size),
+            batch_size=int(kw.pop("batch_size", self.batch_size)),
             callbacks=callbacks,
             device=resolve_device(self.device),
             verbose=int(self.verbose),
@@ -910,12 +912,14 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
             net = self._make_net(
                 module,
                 callbacks,
+                batch_size=sequences_per_batch(self.batch_size, lengths[train_seq]),
                 max_epochs=epochs,
                 train_split=predefined_split(data(valid_seq)) if valid_seq is not None else None,
                 iterator_train__shuffle=True,
             )
             net.fit(data(train_seq), None)
         net.train_split = None
+        net.batch_size = int(self.batch_size)  # inference batches as a restored net's
         net.module_.eval()
         self.net_ = net
         self.history_ = [{k_: _plain(row.get(k_)) for k_ in _HISTORY} for row in net.history]

@@ -610,6 +610,18 @@ def check_images(images: Any, *, name: str = "images") -> np.ndarray:
     return np.ascontiguousarray(images)
 
 
+def sequences_per_batch(batch_size: int, lengths: np.ndarray) -> int:
+    """Whole sequences per optimiser step so that a batch holds about ``batch_size``
+    samples (at least one sequence).
+
+    ``batch_size`` counts samples: counted in sequences, an mpcc episode of 20 deviations
+    made a default batch of 16 episodes, i.e. 4 Adam steps per epoch on 1,440 samples, and
+    the networks stayed at the training mean (found measuring issue 6).
+    """
+    mean_len = float(np.mean(lengths)) if len(lengths) else 1.0
+    return max(1, int(round(int(batch_size) / max(mean_len, 1.0))))
+
+
 def _sequences(n: int, sequence_ids: Any) -> tuple[np.ndarray, np.ndarray]:
     """Sample indices ``(S, T)`` (-1 = padding) and lengths ``(S,)`` of the sequences."""
     if sequence_ids is None:
@@ -671,7 +683,8 @@ class DSNNRegressor(RegressorMixin, BaseEstimator):
     pretrain_lr : float, default=1e-3
     max_epochs : int, default=100
     batch_size : int, default=16
-        Sequences per batch (each holds ``2m`` images per step).
+        Samples per optimiser step. With ``sequence_ids`` a batch holds whole sequences,
+        about ``batch_size`` samples in all (:func:`sequences_per_batch`; at least one).
     lr : float or None, default=1e-4
         Seed 003's LSTM learning rate.
     optimizer : {"adam", "sgd"}, default="adam"
@@ -754,7 +767,7 @@ class DSNNRegressor(RegressorMixin, BaseEstimator):
             optimizer=optimizer,
             optimizer__weight_decay=float(self.weight_decay),
             lr=default_lr if self.lr is None else float(self.lr),
-            batch_size=int(self.batch_size),
+            batch_size=int(kw.pop("batch_size", self.batch_size)),
             callbacks=callbacks,
             device=resolve_device(self.device),
             verbose=int(self.verbose),
@@ -870,6 +883,7 @@ class DSNNRegressor(RegressorMixin, BaseEstimator):
             net = self._make_net(
                 module,
                 callbacks,
+                batch_size=sequences_per_batch(self.batch_size, lengths[train_seq]),
                 max_epochs=epochs,
                 train_split=(
                     predefined_split(skorch.dataset.Dataset(*batch(valid_seq)))
@@ -880,6 +894,7 @@ class DSNNRegressor(RegressorMixin, BaseEstimator):
             )
             net.fit(train_X, train_Y)
         net.train_split = None
+        net.batch_size = int(self.batch_size)  # inference batches as a restored net's
         self.net_ = net
         self.history_ = [{k_: _plain(row.get(k_)) for k_ in _HISTORY} for row in net.history]
         return self
