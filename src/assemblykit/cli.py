@@ -21,6 +21,7 @@ app = typer.Typer(
 def _add_subapps() -> None:
     # Sub-command groups live beside their packages; their modules import nothing heavy.
     from assemblykit.control._cli import app as assemble_app
+    from assemblykit.control._faults_cli import faults
     from assemblykit.ingest._cli import app as ingest_app
     from assemblykit.sim._cli import app as simulate_app
     from assemblykit.tasks._tune_cli import tune
@@ -29,6 +30,7 @@ def _add_subapps() -> None:
     app.add_typer(simulate_app, name="simulate")
     app.add_typer(ingest_app, name="ingest")
     app.add_typer(assemble_app, name="assemble")
+    app.command("faults")(faults)
     app.command("tune")(tune)
     app.add_typer(teach_app, name="teach")
 
@@ -135,6 +137,13 @@ def bench(
         "--sequences",
         help="Regressors: samples sharing Dataset.groups are one sequence (sequence_ids).",
     ),
+    resume: str = typer.Option(
+        None,
+        "--resume",
+        metavar="RUN_DIR",
+        help="Resume this interrupted run (same options). Without it the newest unfinished "
+        "run of the same options under --out is resumed; finished fits are kept.",
+    ),
 ) -> None:
     """Fit and score models on one dataset over repeated seeds; write a run directory.
 
@@ -165,7 +174,7 @@ def bench(
                 moved=list(moved or []),
                 sequences=sequences,
             )
-        doc = run_bench(cfg, progress=not json_out)
+        doc = run_bench(cfg, progress=not json_out, run_dir=resume)
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
     if json_out:
@@ -225,7 +234,13 @@ def train(
     try:
         from assemblykit.registry import MODELS, parse_spec
 
-        if MODELS.get(parse_spec(model)[0]).tags.get("input") == "images":
+        tags = MODELS.get(parse_spec(model)[0]).tags
+        if tags.get("family") == "hvdssn":
+            # seed 002's visuo-tactile network: its directory drives `assemble caec --model`
+            from assemblykit.control.caec import train_caec_model
+
+            summary = train_caec_model(dataset, model, out, quick=quick, seed=seed, device=device)
+        elif tags.get("input") == "images":
             # an image aligner (seed 003): its directory drives `assemble mpcc --model`
             from assemblykit.control.mpcc import train_mpcc_aligner
 

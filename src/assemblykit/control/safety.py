@@ -9,7 +9,14 @@ command and at every sensor sample while the robot runs:
 - **step size**: a commanded relative move longer than ``max_step_mm`` in one cycle;
 - **workspace**: a commanded target outside ``workspace_mm`` (task frame);
 - **watchdog**: sensor data older than ``max_sensor_age_s`` (``time() - sensor_time()``);
-- **non-finite values**: a NaN/inf command (e.g. from a prediction) or sensor reading.
+- **non-finite values**: a NaN/inf command (e.g. from a prediction) or sensor reading;
+- **independent force channel**: when the robot also offers ``force_monitor()`` (the arm
+  controller's own external-force estimate from its joint-torque sensors, kept apart from
+  the wrist F/T sensor), the force limit is checked on it too, and a disagreement of the
+  two by more than ``max_force_mismatch_n`` for ``mismatch_samples`` samples in a row is a
+  ``sensor_mismatch`` stop: a stuck, zeroed or drifting F/T sensor cannot hide an
+  over-force (found by :mod:`assemblykit.control.faults`: without it a frozen wrist
+  sensor let a pressing strategy load the part far beyond the limit).
 
 A violation is never clipped away: it is recorded as a :class:`SafetyEvent`, the robot
 retracts ``retract_mm`` straight up at ``retract_speed_mm_s`` and
@@ -29,7 +36,7 @@ from assemblykit.errors import ConfigError, SafetyError
 
 __all__ = ["SafeRobot", "SafetyEvent", "SafetyLimits", "SAFETY_KINDS"]
 
-SAFETY_KINDS = ("force", "step", "workspace", "stale_sensor", "non_finite")
+SAFETY_KINDS = ("force", "step", "workspace", "stale_sensor", "non_finite", "sensor_mismatch")
 
 
 @dataclass
@@ -48,6 +55,14 @@ class SafetyLimits:
         Oldest acceptable sensor sample (watchdog).
     retract_mm, retract_speed_mm_s : float, default 3, 10
         The retraction after a violation.
+    max_force_mismatch_n, mismatch_samples : float, int, default 5, 10
+        Largest tolerated ``|F_sensor - F_monitor|`` and for how many samples in a row
+        (20 ms at 500 Hz: single-sample spikes pass, a frozen or drifting sensor does not);
+        used only with a robot that offers ``force_monitor()``.
+    monitor_margin_n : float, default 1
+        The independent channel stops this far below ``max_force_n`` (a protective stop:
+        the force still rises for the sample it takes to react, and a stop at the limit
+        would already be past it).
     """
 
     max_force_n: float = 40.0
@@ -56,9 +71,16 @@ class SafetyLimits:
     max_sensor_age_s: float = 0.05
     retract_mm: float = 3.0
     retract_speed_mm_s: float = 10.0
+    max_force_mismatch_n: float = 5.0
+    mismatch_samples: int = 10
+    monitor_margin_n: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("max_force_n", "max_step_mm", "max_sensor_age_s", "retract_speed_mm_s"):
+        m = self.mismatch_samples
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+            raise ConfigError(f"SafetyLimits.mismatch_samples must be an int >= 1, got {m!r}")
+        for name in ("max_force_n", "max_step_mm", "max_sensor_age_s", "retract_speed_mm_s",
+                     "max_force_mismatch_n"):  # fmt: skip
             v = getattr(self, name)
             if (
                 isinstance(v, bool)
@@ -68,6 +90,10 @@ class SafetyLimits:
             ):
                 raise ConfigError(f"SafetyLimits.{name} must be a finite number > 0, got {v!r}")
             setattr(self, name, float(v))
+        mm = self.monitor_margin_n
+        if isinstance(mm, bool) or not isinstance(mm, (int, float)) or not 0 <= mm < self.max_force_n:  # fmt: skip
+            raise ConfigError(f"SafetyLimits.monitor_margin_n must be in [0, max_force_n), got {mm!r}")  # fmt: skip
+        self.monitor_margin_n = float(mm)
         if not isinstance(self.retract_mm, (int, float)) or not self.retract_mm >= 0:
             raise ConfigError(f"SafetyLimits.retract_mm must be >= 0, got {self.retract_mm!r}")
         try:
@@ -105,6 +131,7 @@ class SafetyEvent:
 class _Stats:
     peak_force: float = 0.0
     commands: int = 0
+    mismatch: int = 0
     events: list[SafetyEvent] = field(default_factory=list)
 
 
@@ -237,6 +264,9 @@ class SafeRobot:
                 "force", f, lim.max_force_n,
                 f"contact force {f:.1f} N exceeds max_force_n={lim.max_force_n} N",
             )  # fmt: skip
+        monitor = getattr(self.robot, "force_monitor", None)
+        if monitor is not None:
+            self._check_monitor(w, np.asarray(monitor(), dtype=float))
         age = float(self.robot.time() - self.robot.sensor_time())
         if not age <= lim.max_sensor_age_s:
             self._violate(
@@ -244,10 +274,36 @@ class SafeRobot:
                 f"sensor data is {age * 1000:.1f} ms old (watchdog {lim.max_sensor_age_s * 1000:.0f} ms)",
             )  # fmt: skip
 
+    def _check_monitor(self, w: np.ndarray, m: np.ndarray) -> None:
+        """The independent force channel: its own limit, and agreement with the sensor."""
+        lim = self.limits
+        if not np.isfinite(m[:3]).all():
+            self._violate("non_finite", math.nan, math.nan, f"force monitor is not finite: {m.tolist()}")  # fmt: skip
+        fm = float(np.linalg.norm(m[:3]))
+        self._stats.peak_force = max(self._stats.peak_force, fm)
+        stop_at = lim.max_force_n - lim.monitor_margin_n
+        if fm > stop_at:
+            self._violate(
+                "force", fm, stop_at,
+                f"force monitor {fm:.1f} N exceeds {stop_at:g} N (max_force_n={lim.max_force_n} N "
+                f"less the {lim.monitor_margin_n:g} N protective margin)",
+            )  # fmt: skip
+        d = float(np.linalg.norm(w[:3] - m[:3]))
+        self._stats.mismatch = self._stats.mismatch + 1 if d > lim.max_force_mismatch_n else 0
+        if self._stats.mismatch >= lim.mismatch_samples:
+            self._violate(
+                "sensor_mismatch", d, lim.max_force_mismatch_n,
+                f"F/T sensor and force monitor disagree by {d:.1f} N for "
+                f"{self._stats.mismatch} samples (limit {lim.max_force_mismatch_n} N)",
+            )  # fmt: skip
+
     def _violate(self, kind: str, value: float, limit: float, message: str) -> None:
         event = SafetyEvent(kind, float(self.robot.time()), float(value), float(limit), message)
         self._stats.events.append(event)
         self.stopped = True
+        stop = getattr(self.robot, "protective_stop", None)
+        if stop is not None:  # the drives stop now: commands still in flight are dropped
+            stop()
         self._retract()
         raise SafetyError(message)
 

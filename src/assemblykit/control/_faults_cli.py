@@ -1,0 +1,67 @@
+"""``assemblykit faults``: strategies on the twin under injected faults (degradation curves)."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+
+
+def faults(
+    strategy: str = typer.Option(
+        ...,
+        "--strategy",
+        help="search-and-hop | search-and-insert | spiral | straight-descent (peg twin), "
+        "iterative-alignment | calibration-only (mpcc twin).",
+    ),
+    model: str = typer.Option(
+        None, "--model", help="Predictor (peg) or aligner (mpcc) run directory."
+    ),
+    trials: int = typer.Option(100, "--trials", help="Trials per fault and level."),
+    fault: list[str] = typer.Option(
+        None, "--fault", help="Faults to inject (repeatable; default: every one that applies)."
+    ),
+    levels: str = typer.Option(
+        "0,0.5,1", "--levels", help="Fault levels in [0, 1], comma separated."
+    ),
+    seed: int = typer.Option(0, "--seed"),
+    error_mm: float = typer.Option(
+        None, "--error-mm", help="Peg start errors uniform in ±this [mm] (default 20)."
+    ),
+    time_limit: float = typer.Option(
+        None, "--time-limit", help="Seconds per trial (default 15 peg, 40 mpcc)."
+    ),
+    workers: int = typer.Option(1, "--workers", help="Processes."),
+    out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Inject faults (sensor dropout, stuck, spikes, drift, camera, calibration, lag, bad model)
+    and report per fault and level: trials, success rate, true-limit violations, safe stops."""
+    from assemblykit.control.faults import FAULTS, run_faults
+    from assemblykit.errors import AssemblyKitError
+
+    try:
+        try:
+            lv = tuple(float(v) for v in levels.split(",") if v.strip())
+        except ValueError:
+            raise AssemblyKitError(f"--levels must be numbers in [0, 1] joined by commas, got {levels!r}") from None  # fmt: skip
+        doc = run_faults(
+            strategy, model=model or "", faults=list(fault) if fault else None, levels=lv,
+            trials=trials, seed=seed, error_mm=error_mm, time_limit_s=time_limit,
+            workers=workers, out=out, progress=not json_out,
+        )  # fmt: skip
+    except (AssemblyKitError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    if json_out:
+        typer.echo(json.dumps(doc, indent=2))
+        return
+    typer.echo(f"{strategy}: {trials} trials per point; faults known: {', '.join(sorted(FAULTS))}")
+    for name, cells in doc["results"].items():
+        for key, c in cells.items():
+            ci = c["success_rate_ci95"] or [float("nan")] * 2
+            typer.echo(
+                f"{name:18s} level {key:>4s}  success {c['success_rate']:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]  "
+                f"violations {c['safety_violations']}  safe stops {c['safe_stops']} {c['safe_stops_by_kind']}"
+            )
+    typer.echo(f"wrote {doc['run_dir']}")

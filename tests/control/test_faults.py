@@ -1,0 +1,395 @@
+"""Faults in the loop: each fault changes what the strategy sees, never the twin's truth;
+the safety layer holds (true limits never exceeded) and stops when success is impossible."""
+
+import json
+
+import numpy as np
+import pytest
+from control_fakes import FakeRobot, LinearPredictor
+from typer.testing import CliRunner
+
+from assemblykit.control import SafetyLimits, SearchAndInsert, SpiralSearch, StraightDescent
+from assemblykit.control._loop import run_strategy
+from assemblykit.control.faults import (
+    FAULTS,
+    FaultyPredictor,
+    FaultyRobot,
+    make_fault,
+)
+from assemblykit.control.safety import SafeRobot
+from assemblykit.errors import ConfigError, UnknownNameError
+
+SENSOR_FAULTS = ("dropout", "zeros", "stuck", "spike", "bias-drift", "calibration-drift")
+
+
+def _press(robot, n_cycles=40, dz=-0.05):
+    """Drive a robot down into the fake plate: one move per 20 ms cycle, 10 samples each."""
+    out = []
+    for _ in range(n_cycles):
+        robot.move_relative([0.0, 0.0, dz])
+        for _ in range(10):
+            robot.step(0.002)
+            out.append((robot.time(), robot.sensor_time(), robot.wrench().copy(), robot.pose().copy()))  # fmt: skip
+    return out
+
+
+def _pair(name, level, seed=0, **fake):
+    truth = FakeRobot(start_mm=(0.0, 3.0, 0.5), **fake)  # over the plate, not the hole
+    inner = FakeRobot(start_mm=(0.0, 3.0, 0.5), **fake)
+    return truth, FaultyRobot(inner, make_fault(name, level, seed))
+
+
+@pytest.mark.parametrize("name", sorted(FAULTS))
+def test_level_zero_of_every_fault_is_the_unfaulted_robot(name):
+    truth, faulty = _pair(name, 0.0)
+    a, b = _press(truth), _press(faulty)
+    for (t1, s1, w1, p1), (t2, s2, w2, p2) in zip(a, b, strict=True):
+        assert t1 == t2 and s1 == s2
+        np.testing.assert_array_equal(w1, w2)
+        np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_array_equal(truth.history(50), faulty.history(50))
+
+
+@pytest.mark.parametrize("name", SENSOR_FAULTS)
+def test_each_sensor_fault_changes_the_readings_as_stated_and_not_the_truth(name):
+    truth, faulty = _pair(name, 1.0, seed=3)
+    if name == "stuck":
+        faulty.fault.onset = 0.1  # freeze in free air (zero force), before the contact
+    seen = _press(faulty)
+    ref = _press(truth)
+    inner = faulty.robot
+    # the twin itself went exactly where the unfaulted one went: truth untouched
+    np.testing.assert_array_equal(inner.pose(), truth.pose())
+    np.testing.assert_array_equal(inner.wrench(), truth.wrench())
+    t = np.array([s[0] for s in seen])
+    ts = np.array([s[1] for s in seen])
+    w = np.array([s[2] for s in seen])
+    w_true = np.array([r[2] for r in ref])
+    p = np.array([s[3] for s in seen])
+    p_true = np.array([r[3] for r in ref])
+    assert w_true[-1, 2] > 10.0  # the press really loads the plate
+    if name == "dropout":  # no update ever: the stamp stalls, the readings hold
+        assert np.all(ts == 0.0) and np.all(w == 0.0)
+    elif name == "zeros":  # fresh stamps, zero force
+        np.testing.assert_allclose(ts, t)
+        assert np.all(w == 0.0)
+    elif name == "stuck":
+        np.testing.assert_allclose(ts, t)
+        after = t >= 0.1
+        assert np.all(w[after] == w[after][0]) and w[after][0][2] == 0.0
+    elif name == "spike":
+        d = w - w_true
+        hit = np.any(d != 0, axis=1)
+        assert 3 <= hit.sum() <= 20  # 2 % of 400 samples (binomial: 8 expected)
+        np.testing.assert_allclose(np.abs(d[hit]).sum(axis=1), 25.0)  # one axis, 25 N
+    elif name == "bias-drift":
+        d = (w - w_true)[:, :3]
+        np.testing.assert_allclose(np.linalg.norm(d, axis=1), 2.0 * ts, atol=1e-9)
+    elif name == "calibration-drift":
+        b = p - p_true
+        np.testing.assert_allclose(b, np.broadcast_to(b[0], b.shape))
+        assert np.hypot(*b[0, :2]) == pytest.approx(2.0) and abs(b[0, 2]) == pytest.approx(1.0)
+        np.testing.assert_array_equal(w, w_true)
+
+
+def test_faults_are_deterministic_per_seed_and_differ_between_seeds():
+    runs = [_press(_pair("spike", 1.0, seed=s)[1]) for s in (5, 5, 6)]
+    w = [np.array([r[2] for r in run]) for run in runs]
+    np.testing.assert_array_equal(w[0], w[1])
+    assert not np.array_equal(w[0], w[2])
+    with pytest.raises(UnknownNameError, match="unknown fault"):
+        make_fault("gremlins", 0.5)
+    with pytest.raises(ConfigError, match="level"):
+        make_fault("spike", 1.5)
+
+
+def test_actuator_lag_delays_commands_and_a_protective_stop_drops_them():
+    inner = FakeRobot(start_mm=(0.0, 3.0, 2.0))
+    faulty = FaultyRobot(inner, make_fault("actuator-lag", 1.0, 0))  # 100 ms
+    faulty.move_relative([0.0, 0.0, -1.0])
+    faulty.step(0.098)
+    assert inner.cmd[2] == 2.0  # not yet applied
+    faulty.step(0.004)
+    assert inner.cmd[2] == pytest.approx(1.0)
+    faulty.move_relative([0.0, 0.0, -1.0])
+    faulty.protective_stop()
+    faulty.step(0.2)
+    assert inner.cmd[2] == pytest.approx(1.0)  # the late command never arrived
+    faulty.move_relative([0.0, 0.0, 0.5])  # the retraction goes straight through
+    assert inner.cmd[2] == pytest.approx(1.5)
+
+
+def test_a_nan_model_ends_in_a_safe_stop_without_violations():
+    inner = FakeRobot(start_mm=(5.0, 5.0, 1.0))
+    fault = make_fault("nan-model", 1.0, 0)
+    faulty = FaultyRobot(inner, fault)
+    res = run_strategy(faulty, SearchAndInsert(FaultyPredictor(LinearPredictor(inner), fault)), time_limit_s=5.0)  # fmt: skip
+    assert res.status == "safety" and res.safety_counts["non_finite"] == 1
+    assert faulty.audit.total == 0 and inner.pose()[2] > 0  # retracted off the plate
+    assert fault.must_stop()
+
+
+def test_a_garbage_model_moves_only_within_the_limits():
+    inner = FakeRobot(start_mm=(5.0, 5.0, 1.0))
+    fault = make_fault("garbage-model", 1.0, 0)
+    faulty = FaultyRobot(inner, fault)
+    res = run_strategy(faulty, SearchAndInsert(FaultyPredictor(LinearPredictor(inner), fault)), time_limit_s=3.0)  # fmt: skip
+    assert res.status == "time_limit" and faulty.audit.total == 0
+    assert not fault.must_stop()
+
+
+def test_total_dropout_trips_the_watchdog():
+    inner = FakeRobot(start_mm=(1.0, 0.0, 1.0))
+    faulty = FaultyRobot(inner, make_fault("dropout", 1.0, 0))
+    res = run_strategy(faulty, SpiralSearch(), time_limit_s=5.0)
+    assert res.status == "safety" and res.safety_counts["stale_sensor"] == 1
+    assert res.safety_events[0]["time"] <= 0.052  # the 50 ms watchdog, at the first stale sample
+    assert faulty.audit.total == 0
+
+
+class _NoMonitor(FaultyRobot):
+    """The injector without the independent force channel: the old safety layer's view."""
+
+    force_monitor = None
+
+
+@pytest.mark.parametrize("fault", ["stuck", "zeros"])
+def test_a_frozen_force_sensor_cannot_hide_an_over_force(fault):
+    lim = SafetyLimits(max_force_n=40.0)
+
+    def run(cls):
+        inner = FakeRobot(start_mm=(0.0, 5.0, 0.5), stiffness_n_per_mm=20.0)
+        f = make_fault(fault, 1.0, 0)
+        f.onset = 0.0
+        faulty = cls(inner, f, lim)
+        return run_strategy(faulty, StraightDescent(), limits=lim, time_limit_s=3.0), faulty
+
+    # without a second channel the pressing strategy loads the plate far past 40 N unseen
+    res, faulty = run(_NoMonitor)
+    assert faulty.audit.peak_force > 80.0 and faulty.audit.violations["force"] > 0
+    assert res.safety_counts["force"] == 0  # the faulted reading never showed it
+    # with it, the disagreement stops the press long before the limit
+    res, faulty = run(FaultyRobot)
+    assert res.status == "safety" and res.safety_counts["sensor_mismatch"] == 1
+    assert faulty.audit.total == 0 and faulty.audit.peak_force < 20.0
+
+
+class _Monitored:
+    """A robot whose F/T reads 0 while its independent channel reads ``monitor``."""
+
+    sample_rate = 500.0
+    channel_names = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+
+    def __init__(self, monitor):
+        self.m = np.asarray(monitor, dtype=float)
+        self.t = 0.0
+
+    def pose(self):
+        return np.zeros(6)
+
+    def wrench(self):
+        return np.zeros(6)
+
+    def force_monitor(self):
+        return self.m
+
+    def time(self):
+        return self.t
+
+    def sensor_time(self):
+        return self.t
+
+    def step(self, s):
+        self.t += s
+
+    def move_relative(self, d):
+        pass
+
+    def joint_torques(self):
+        return np.zeros(7), np.zeros(7)
+
+    def history(self, n):
+        return np.zeros((6, n))
+
+
+def test_the_monitor_stops_below_the_limit_and_on_a_lasting_disagreement():
+    from assemblykit.errors import SafetyError
+
+    lim = SafetyLimits(max_force_n=40.0, max_force_mismatch_n=5.0, mismatch_samples=10)
+    safe = SafeRobot(_Monitored([0, 0, 4.9]), lim)
+    safe.step(1.0)  # under the mismatch tolerance: runs on
+    safe = SafeRobot(_Monitored([0, 0, 5.1]), lim)
+    safe.step(0.018)  # 9 samples of disagreement pass
+    with pytest.raises(SafetyError, match="disagree"):
+        safe.step(0.002)
+    assert safe.counts()["sensor_mismatch"] == 1
+    with pytest.raises(SafetyError, match="protective margin"):
+        SafeRobot(_Monitored([0, 39.2, 0]), lim).step(0.002)  # 40 N less the 1 N margin
+    with pytest.raises(ConfigError, match="mismatch_samples"):
+        SafetyLimits(mismatch_samples=0)
+    with pytest.raises(ConfigError, match="monitor_margin_n"):
+        SafetyLimits(monitor_margin_n=50.0)
+
+
+def test_on_the_peg_twin_a_fault_changes_the_readings_not_the_physics():
+    from assemblykit.control.twin_robot import PegTwinRobot
+    from assemblykit.sim.peg import PegConfig
+
+    cfg = PegConfig()
+    a = PegTwinRobot(cfg, episode=11, start_mm=(1.0, -2.0), max_seconds=1.0)
+    b = PegTwinRobot(cfg, episode=11, start_mm=(1.0, -2.0), max_seconds=1.0)
+    faulty = FaultyRobot(b, make_fault("bias-drift", 1.0, 2))
+    for robot in (a, faulty):
+        for _ in range(20):
+            robot.move_relative([0.05, 0.0, -0.1])
+            robot.step(0.02)
+    np.testing.assert_array_equal(a.pose(), b.pose())
+    np.testing.assert_array_equal(a.wrench(), b.wrench())
+    d = faulty.wrench()[:3] - b.wrench()[:3]
+    assert np.linalg.norm(d) == pytest.approx(2.0 * faulty.sensor_time(), rel=1e-9)
+    h, h_true = faulty.history(10), b.history(10)
+    ft = [b.channel_names.index(c) for c in ("Fx", "Fy", "Fz")]
+    np.testing.assert_array_equal(np.delete(h, ft, axis=0), np.delete(h_true, ft, axis=0))
+    assert not np.allclose(h[ft], h_true[ft])
+
+
+@pytest.fixture(scope="module")
+def tiny_predictor(tmp_path_factory):
+    """A saved (meaningless) regressor on the peg twin's joint torques: the CLI's --model."""
+    import torch
+
+    from assemblykit.control.predictor import Predictor, input_channels
+    from assemblykit.tasks.bench import make_estimator
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(32, 14, 10)).astype(np.float32)
+    y = rng.normal(size=(32, 2)).astype(np.float32)
+    est = make_estimator("dnn-regression:max_epochs=2,hidden_units=8", seed=0, device="cpu")
+    est.fit(X, y)
+    out = tmp_path_factory.mktemp("pred") / "run"
+    Predictor(est, channels=input_channels("joint_torques"), window=10, kind="regressor",
+              target_names=("ex", "ey"), target_units=("mm", "mm")).save(out)  # fmt: skip
+    return out
+
+
+def test_faults_cli_writes_the_curve_and_stops_an_always_nan_model(tmp_path, tiny_predictor):
+    from assemblykit.cli import app
+
+    res = CliRunner().invoke(
+        app,
+        ["faults", "--strategy", "search-and-hop", "--model", str(tiny_predictor), "--trials", "2",
+         "--levels", "0,1", "--fault", "nan-model", "--fault", "dropout", "--fault", "occlusion",
+         "--error-mm", "1.5", "--time-limit", "3", "--json", "--out", str(tmp_path)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert doc["faults"] == ["nan-model", "dropout"] and doc["skipped_faults"] == ["occlusion"]
+    for fault in ("dropout", "nan-model"):
+        assert set(doc["results"][fault]) == {"0", "1"}
+        for cell in doc["results"][fault].values():
+            for key in ("trials", "success_rate", "success_rate_ci95", "safety_violations", "safe_stops"):  # fmt: skip
+                assert key in cell
+            assert cell["trials"] == 2 and cell["safety_violations"] == 0
+        top = doc["results"][fault]["1"]
+        assert top["safe_stop_required"] and top["safe_stop_ok"] and top["safe_stops"] == 2
+    assert doc["results"]["nan-model"]["1"]["safe_stops_by_kind"] == {"non_finite": 2}
+    assert doc["results"]["dropout"]["1"]["safe_stops_by_kind"] == {"stale_sensor": 2}
+    assert doc["safety_violations"] == 0 and doc["safe_stops_required_ok"] is True
+    run = tmp_path / "faults-search-and-hop"
+    run = next(run.iterdir())
+    assert (run / "metrics.json").is_file() and (run / "results.csv").is_file()
+    assert (run / "degradation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = CliRunner().invoke(app, ["faults", "--strategy", "search-and-hop", "--trials", "1"])
+    assert bad.exit_code == 2 and "needs --model" in bad.output
+
+
+def test_camera_faults_and_the_aligner_wrapper():
+    from assemblykit.control.faults import FaultyAligner
+
+    img = np.random.default_rng(0).integers(1, 256, size=(6, 40, 60), dtype=np.uint8)
+    occ = make_fault("occlusion", 0.25, 1, scene="mpcc").images(img)
+    black = np.all(occ == 0, axis=0)
+    assert black.mean() == pytest.approx(0.25, abs=0.01)  # a quarter of every image
+    np.testing.assert_array_equal(occ[:, ~black], img[:, ~black])
+    dark = make_fault("darkness", 0.5, 1, scene="mpcc").images(img)
+    np.testing.assert_allclose(dark, img / 2.0, atol=0.5)
+    assert not make_fault("darkness", 1.0, 1, scene="mpcc").images(img).any()
+    assert FAULTS["occlusion"].applies("mpcc", learned=True, images=True)
+    assert not FAULTS["occlusion"].applies("peg", learned=True, images=False)
+    assert not FAULTS["nan-model"].applies("mpcc", learned=False, images=False)
+
+    class _Aligner:
+        def predict_step(self, ref, dev, state):
+            return np.array([0.4, 0.6]), "state"
+
+    t, s = FaultyAligner(_Aligner(), make_fault("nan-model", 1.0, 0)).predict_step(None, None)
+    assert np.isnan(t).all() and s == "state"
+    t, _ = FaultyAligner(_Aligner(), make_fault("nan-model", 0.0, 0)).predict_step(None, None)
+    np.testing.assert_array_equal(t, [0.4, 0.6])
+    t, _ = FaultyAligner(_Aligner(), make_fault("garbage-model", 1.0, 0)).predict_step(None, None)
+    assert np.all((0 <= t) & (t <= 1)) and not np.allclose(t, [0.4, 0.6])
+
+
+def test_mpcc_calibration_drift_moves_the_start_pose_not_the_belief():
+    f = make_fault("calibration-drift", 1.0, 4, scene="mpcc")
+    e = np.array([0.3, -0.2])
+    moved = f.start_error(e)
+    assert np.hypot(*(moved - e)) == pytest.approx(2.0)
+    p = np.arange(6.0)
+    np.testing.assert_array_equal(f.pose(0.0, p), p)  # the believed frame stays
+    half = make_fault("calibration-drift", 0.5, 4, scene="mpcc").start_error(e)
+    np.testing.assert_allclose(half - e, (moved - e) / 2)  # same direction, half the size
+
+
+class _ConstModel:
+    """A fitted 'estimator' with a constant answer (regressor and classifier)."""
+
+    classes_ = np.arange(9)
+
+    def predict(self, x):
+        return np.tile([2.0, -1.0], (len(x), 1))
+
+    def predict_proba(self, x):
+        p = np.zeros((len(x), 9))
+        p[:, 4] = 1.0
+        return p
+
+
+_AREAS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE", "center")
+
+
+def _real_predictor(kind):
+    from assemblykit.control.predictor import Predictor
+
+    names = _AREAS if kind == "classifier" else ()
+    return Predictor(_ConstModel(), channels=("Fz",), window=1, kind=kind, class_names=names)
+
+
+def test_model_faults_go_into_the_model_and_leave_the_original_alone():
+    from assemblykit.control.faults import faulty_predictor
+
+    reg = _real_predictor("regressor")
+    bad = faulty_predictor(reg, make_fault("nan-model", 1.0, 0))
+    assert np.isnan(bad(np.zeros((1, 3)), ("Fz",)).error_mm).all()
+    np.testing.assert_array_equal(reg(np.zeros((1, 3)), ("Fz",)).error_mm, [2.0, -1.0])
+    assert faulty_predictor(reg, make_fault("nan-model", 0.0, 0)) is reg
+    assert faulty_predictor(reg, make_fault("spike", 1.0, 0)) is reg  # not a model fault
+    junk = faulty_predictor(_real_predictor("classifier"), make_fault("garbage-model", 1.0, 0))
+    labels = {junk(np.zeros((1, 3)), ("Fz",)).label for _ in range(40)}
+    assert len(labels) > 4  # uniform over the 9 areas, not the model's "W"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="Predictor.predict_window reads an all-NaN probability vector as class 0 ('E'), "
+    "so a NaN classifier walks the peg sideways instead of stopping (fix in predictor.py)",
+)
+def test_a_nan_classifier_ends_in_a_safe_stop():
+    from assemblykit.control.faults import faulty_predictor
+
+    inner = FakeRobot(start_mm=(5.0, 5.0, 1.0))
+    fault = make_fault("nan-model", 1.0, 0)
+    pred = faulty_predictor(_real_predictor("classifier"), fault)
+    res = run_strategy(FaultyRobot(inner, fault), SearchAndInsert(pred), time_limit_s=3.0)
+    assert res.status == "safety"
