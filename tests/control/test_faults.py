@@ -380,16 +380,15 @@ def test_model_faults_go_into_the_model_and_leave_the_original_alone():
     assert len(labels) > 4  # uniform over the 9 areas, not the model's "W"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Predictor.predict_window reads an all-NaN probability vector as class 0 ('E'), "
-    "so a NaN classifier walks the peg sideways instead of stopping (fix in predictor.py)",
-)
-def test_a_nan_classifier_ends_in_a_safe_stop():
+@pytest.mark.parametrize("strategy", ["search-and-insert", "search-and-hop"])
+def test_a_nan_classifier_ends_in_a_safe_stop(strategy):
     from assemblykit.control.faults import faulty_predictor
+    from assemblykit.control.strategies import SearchAndHop
 
     inner = FakeRobot(start_mm=(5.0, 5.0, 1.0))
     fault = make_fault("nan-model", 1.0, 0)
     pred = faulty_predictor(_real_predictor("classifier"), fault)
-    res = run_strategy(FaultyRobot(inner, fault), SearchAndInsert(pred), time_limit_s=3.0)
+    cls = SearchAndInsert if strategy == "search-and-insert" else SearchAndHop
+    res = run_strategy(FaultyRobot(inner, fault), cls(pred), time_limit_s=3.0)
     assert res.status == "safety"
+    assert res.safety_counts["non_finite"] >= 1

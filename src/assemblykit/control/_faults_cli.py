@@ -6,6 +6,8 @@ import json
 
 import typer
 
+from assemblykit.sim.record import WORKERS_HELP
+
 
 def faults(
     strategy: str = typer.Option(
@@ -31,7 +33,7 @@ def faults(
     time_limit: float = typer.Option(
         None, "--time-limit", help="Seconds per trial (default 15 peg, 40 mpcc)."
     ),
-    workers: int = typer.Option(1, "--workers", help="Processes."),
+    workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
@@ -39,8 +41,10 @@ def faults(
     and report per fault and level: trials, success rate, true-limit violations, safe stops."""
     from assemblykit.control.faults import FAULTS, run_faults
     from assemblykit.errors import AssemblyKitError
+    from assemblykit.sim.record import resolve_workers
 
     try:
+        workers = resolve_workers(workers)
         try:
             lv = tuple(float(v) for v in levels.split(",") if v.strip())
         except ValueError:

@@ -108,7 +108,7 @@ class Prediction:
     ----------
     kind : {"classifier", "regressor"}
     label : str or None
-        Predicted class name (classifier).
+        Predicted class name (classifier); None when the model's output is not finite.
     proba : ndarray or None
         Class probabilities in ``class_names`` order (classifier).
     error_mm : ndarray of shape (d,) or None
@@ -175,6 +175,11 @@ class Predictor:
             err = np.asarray(self.model.predict(x), dtype=float).reshape(-1)
             return Prediction("regressor", error_mm=err)
         proba = np.asarray(self.model.predict_proba(x), dtype=float)[0]
+        if not np.all(np.isfinite(proba)):
+            # no class: argmax would read all-NaN as class 0 and send the robot that way;
+            # label None makes the strategies pass a NaN move, which the safety layer stops
+            full = np.full(max(len(self.class_names), len(proba)), np.nan)
+            return Prediction("classifier", label=None, proba=full)
         cls = np.asarray(self.model.classes_)[int(np.argmax(proba))]
         label = self.class_names[int(cls)] if self.class_names else str(cls)
         full = np.zeros(max(len(self.class_names), len(proba)))

@@ -401,6 +401,8 @@ class SearchAndInsert(ForceSearch):
         pred = self.predictor(obs["history"], obs["channel_names"])
         self.last_prediction = pred
         if pred.kind == "classifier":
+            if pred.label is None:  # non-finite output: the safety layer stops the NaN move
+                return np.full(2, np.nan)
             if pred.label not in AREA_CORRECTION:  # "center": the peg is at the hole
                 return self._fine_step()
             self.fine = None
@@ -506,6 +508,8 @@ class SearchAndHop(SearchAndInsert):
         self.last_prediction = pred
         if pred.kind == "classifier":
             proba = np.mean([p.proba for p in preds], axis=0)
+            if not np.all(np.isfinite(proba)):  # non-finite output: safety stops the NaN hop
+                return np.full(2, np.nan)
             names = getattr(self.predictor, "class_names", ()) or ()
             if len(names) == len(proba):
                 pred = type(pred)("classifier", label=names[int(np.argmax(proba))], proba=proba)
