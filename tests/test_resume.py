@@ -313,6 +313,36 @@ def test_tune_sigterm_after_a_trial_and_resume_gives_identical_results(peg_ref, 
 # ---- the journal itself ----------------------------------------------------------------------
 
 
+def _assemble(out: Path) -> list[str]:
+    return ["assemble", "peg", "--strategy", "spiral", "--strategy", "straight-descent",
+            "--trials", "3", "--time-limit", "1.5", "--no-gif", "--workers", "1",
+            "--out", out, "--json"]  # fmt: skip
+
+
+def _trial_rows(run: Path) -> list[dict]:
+    import csv
+
+    timing = ("wall_seconds",)
+    with open(run / "results.csv", newline="") as fh:
+        return [{k: v for k, v in r.items() if k not in timing} for r in csv.DictReader(fh)]
+
+
+def test_assemble_sigterm_after_a_trial_keeps_it_and_rerun_gives_identical_trials(tmp_path):
+    ref = _run(_assemble(tmp_path / "ref"))
+    assert ref.returncode == 0, ref.stderr
+    ref_run = Path(json.loads(ref.stdout)["run_dir"])
+
+    res = _run(_assemble(tmp_path / "out"), AK_TEST_STOP_AFTER="1")
+    _assert_interrupted(res, signal.SIGTERM, 1, 3, "trials")
+    res = _run(_assemble(tmp_path / "out"))
+    assert res.returncode == 0, res.stderr
+    assert "1 of 3 trials done before" in res.stderr
+    run = Path(json.loads(res.stdout)["run_dir"])
+    assert run.parent == tmp_path / "out" / "assemble-peg"  # the interrupted run, resumed
+    assert len(list(run.parent.iterdir())) == 1
+    assert _trial_rows(run) == _trial_rows(ref_run)  # every trial as in the uninterrupted run
+
+
 def test_journal_round_trips_results_exactly_and_drops_a_torn_tail(tmp_path):
     key = config_key({"a": 1, "b": [1.5, 2]})
     assert key == config_key({"b": [1.5, 2], "a": 1})

@@ -447,15 +447,6 @@ def _caec_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-def _collect(params, workers: int, ray_address: str | None, progress: bool):
-    from assemblykit.sim.record import run_episodes
-
-    return run_episodes(
-        _caec_trial, params, workers=workers, ray_address=ray_address, progress=progress,
-        description="caec trials",
-    )  # fmt: skip
-
-
 def _press_geometry(scene_d: dict[str, Any]) -> dict[str, float]:
     """Strategy parameters from the scene: the target pose has the probes ``engage_mm`` in
     the holes, so the press starts at once (``approach_mm`` = ``slow_mm`` = 0.5 mm); a
@@ -485,17 +476,17 @@ def run_caec_trials(
     Top-level ``success_at``, ``p_values``, ``mean_abs_error`` and ``safety_violations`` are
     dicts keyed by strategy (``p_values`` by baseline); ``strategies`` holds the summaries.
     """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
 
     from assemblykit.control._caec_report import (
         plot_success_curves,
         success_curves,
         write_caec_report,
     )
-    from assemblykit.evaluate import make_run_dir
+    from assemblykit.control.trials import TRIAL_KEY_DROP
     from assemblykit.sim.caec import CaecConfig
     from assemblykit.sim.mpcc import ensure_offscreen_gl
+    from assemblykit.sim.record import run_episodes
+    from assemblykit.tasks.bench import open_run
 
     if cfg.models:
         scene_d = json.loads((Path(cfg.models[0]) / MODEL_FILE).read_text())["dataset_config"]
@@ -518,68 +509,71 @@ def run_caec_trials(
                 "limits": limits, "strategy": strategy, "time_limit_s": cfg.time_limit_s,
                 "record": run == 0 and i == 0,
             })  # fmt: skip
-    run_path = Path(run_dir) if run_dir else make_run_dir(cfg.out, "assemble-caec")
-    run_path.mkdir(parents=True, exist_ok=True)
-    cfg.to_toml(run_path / "config.toml")
-    t0 = time.perf_counter()
-    ensure_offscreen_gl()  # inherited by the spawned processes; this one never renders
-    args = (params, cfg.workers, ray_address, progress)
-    if ray_address is not None or (cfg.workers > 1 and len(params) > 1):
-        results = _collect(*args)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(1, mp_context=ctx) as ex:
-            results = ex.submit(_collect, *args).result()
-    rows = [r for trial in results for r in trial]
-    recording = next((r.pop("recording") for r in rows if "recording" in r), None)
-    flat = [
-        {k: v for k, v in r.items() if k not in ("alignment", "latency_s", "safety_events", "servo_runs")}
-        for r in rows
-    ]  # fmt: skip
-    write_csv(run_path / "results.csv", flat)
-    summary = summarise_caec_trials(rows, names, cfg.runs)
-    proposed = names[0] if cfg.models else None
-    p_values = {}
-    if proposed is not None:
-        mine = {k: v["per_run"] for k, v in summary[proposed]["success_at"].items()}
-        for b in names[1:]:
-            p_values[b] = two_sample_tests(mine, {k: v["per_run"] for k, v in summary[b]["success_at"].items()})  # fmt: skip
-    doc = json_safe(
-        {
-            "task": "caec",
-            "models": list(cfg.models),
-            "trials": cfg.trials,
-            "runs": cfg.runs,
-            "seed": cfg.seed,
-            "scene": scene_d,
-            "disturbance": {
-                "position": f"|e| uniform in [0, {scene_d['max_position_mm']}] mm, uniform 3-D direction",
-                "rotation": f"roll, pitch, yaw each uniform in ±{scene_d['max_rotation_deg']} deg",
-                "grasp_kick": f"±{scene_d['grasp_kick_mm']} mm (pad plane), ±{scene_d['grasp_kick_deg']} deg",
-                "draw": "assemblykit.sim.caec.caec_draw(scene config, episode)",
-            },
-            "safety_limits": limits,
-            "strategy_params": strategy,
-            "proposed": proposed,
-            "test": "scipy.stats.ttest_ind (two-sample, equal variances) of per-run success rates",
-            "strategies": summary,
-            "success_at": {s: summary[s]["success_at"] for s in names},
-            "p_values": p_values,
-            "mean_abs_error": {s: summary[s]["mean_abs_error"] for s in names},
-            "safety_violations": {s: summary[s]["safety_violations"] for s in names},
-            "gate_shift": recording.get("gate_shift") if recording else None,
-            "wall_seconds": time.perf_counter() - t0,
-            "run_dir": str(run_path),
-        }
-    )
-    curves = success_curves(rows, names, cfg.runs, cfg.max_attempts)
-    plot_success_curves(curves, run_path / "success_curves.png")
-    write_json(run_path / "metrics.json", doc)
-    write_json(
-        run_path / "alignment.json",
-        json_safe([{"strategy": r["strategy"], "run": r["run"], "trial": r["trial"], "steps": r["alignment"]} for r in rows if r["alignment"]]),
+    run_path, journal = open_run(
+        cfg, "assemble-caec", run_dir, total=len(params), what="trials", drop=TRIAL_KEY_DROP,
+        extra={"scene": scene_d},
     )  # fmt: skip
-    if recording is not None:
-        write_json(run_path / "recording.json", recording)
-    write_caec_report(run_path, doc, rows, names, recording, cfg)
+    with journal.interruptible(late="complete"):
+        run_path.mkdir(parents=True, exist_ok=True)
+        cfg.to_toml(run_path / "config.toml")
+        t0 = time.perf_counter()
+        ensure_offscreen_gl()  # inherited by the spawned processes; this one never renders
+        results = run_episodes(
+            _caec_trial, params, keys=[f"trial{i:06d}" for i in range(len(params))],
+            workers=cfg.workers, ray_address=ray_address, progress=progress,
+            description="caec trials", journal=journal, isolate=True,
+        )  # fmt: skip
+        rows = [r for trial in results for r in trial]
+        recording = next((r.pop("recording") for r in rows if "recording" in r), None)
+        flat = [
+            {k: v for k, v in r.items() if k not in ("alignment", "latency_s", "safety_events", "servo_runs")}
+            for r in rows
+        ]  # fmt: skip
+        write_csv(run_path / "results.csv", flat)
+        summary = summarise_caec_trials(rows, names, cfg.runs)
+        proposed = names[0] if cfg.models else None
+        p_values = {}
+        if proposed is not None:
+            mine = {k: v["per_run"] for k, v in summary[proposed]["success_at"].items()}
+            for b in names[1:]:
+                p_values[b] = two_sample_tests(mine, {k: v["per_run"] for k, v in summary[b]["success_at"].items()})  # fmt: skip
+        doc = json_safe(
+            {
+                "task": "caec",
+                "models": list(cfg.models),
+                "trials": cfg.trials,
+                "runs": cfg.runs,
+                "seed": cfg.seed,
+                "scene": scene_d,
+                "disturbance": {
+                    "position": f"|e| uniform in [0, {scene_d['max_position_mm']}] mm, uniform 3-D direction",
+                    "rotation": f"roll, pitch, yaw each uniform in ±{scene_d['max_rotation_deg']} deg",
+                    "grasp_kick": f"±{scene_d['grasp_kick_mm']} mm (pad plane), ±{scene_d['grasp_kick_deg']} deg",
+                    "draw": "assemblykit.sim.caec.caec_draw(scene config, episode)",
+                },
+                "safety_limits": limits,
+                "strategy_params": strategy,
+                "proposed": proposed,
+                "test": "scipy.stats.ttest_ind (two-sample, equal variances) of per-run success rates",
+                "strategies": summary,
+                "success_at": {s: summary[s]["success_at"] for s in names},
+                "p_values": p_values,
+                "mean_abs_error": {s: summary[s]["mean_abs_error"] for s in names},
+                "safety_violations": {s: summary[s]["safety_violations"] for s in names},
+                "gate_shift": recording.get("gate_shift") if recording else None,
+                "wall_seconds": time.perf_counter() - t0,
+                "run_dir": str(run_path),
+            }
+        )
+        curves = success_curves(rows, names, cfg.runs, cfg.max_attempts)
+        plot_success_curves(curves, run_path / "success_curves.png")
+        write_json(run_path / "metrics.json", doc)
+        write_json(
+            run_path / "alignment.json",
+            json_safe([{"strategy": r["strategy"], "run": r["run"], "trial": r["trial"], "steps": r["alignment"]} for r in rows if r["alignment"]]),
+        )  # fmt: skip
+        if recording is not None:
+            write_json(run_path / "recording.json", recording)
+        write_caec_report(run_path, doc, rows, names, recording, cfg)
+        journal.finish()
     return doc

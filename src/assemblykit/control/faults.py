@@ -774,13 +774,6 @@ def _mpcc_fault_trial(params: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def _mpcc_collect(params: list[dict[str, Any]], workers: int, progress: bool) -> list[Any]:
-    from assemblykit.sim.record import run_episodes
-
-    return run_episodes(_mpcc_fault_trial, params, workers=workers, progress=progress,
-                        description="mpcc fault trials")  # fmt: skip
-
-
 def summarise_faults(rows: list[dict[str, Any]], conditions: list[tuple[str, float]]) -> dict[str, Any]:  # fmt: skip
     """Per fault and level: trials, success rate (Wilson 95 %), violations, safe stops."""
     from assemblykit.evaluate._stats import wilson_interval
@@ -954,24 +947,17 @@ def run_faults(
     run = Path(run_dir) if run_dir else make_run_dir(out, f"faults-{strategy}")
     run.mkdir(parents=True, exist_ok=True)
     t0 = _time.perf_counter()
-    if scene_name == "peg":
-        from assemblykit.sim.record import run_episodes
+    from assemblykit.sim.record import run_episodes
 
+    if scene_name == "peg":
         rows = run_episodes(_peg_fault_trial, params, workers=workers, progress=progress,
                             description="fault trials")  # fmt: skip
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
         from assemblykit.sim.mpcc import ensure_offscreen_gl
 
-        ensure_offscreen_gl()
-        if workers > 1:
-            rows = _mpcc_collect(params, workers, progress)
-        else:  # rendering never happens in this process (see assemblykit.control.mpcc)
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(1, mp_context=ctx) as ex:
-                rows = ex.submit(_mpcc_collect, params, 1, progress).result()
+        ensure_offscreen_gl()  # rendering never happens in this process (isolate)
+        rows = run_episodes(_mpcc_fault_trial, params, workers=workers, progress=progress,
+                            description="mpcc fault trials", isolate=True)  # fmt: skip
     summary = summarise_faults(rows, conditions)
     if "none" in summary:  # the shared no-fault point of every curve
         for f in applicable:

@@ -338,15 +338,6 @@ def _mpcc_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-def _collect(params: list[dict[str, Any]], workers: int, ray_address: str | None, progress: bool):
-    from assemblykit.sim.record import run_episodes
-
-    return run_episodes(
-        _mpcc_trial, params, workers=workers, ray_address=ray_address, progress=progress,
-        description="mpcc trials",
-    )  # fmt: skip
-
-
 def summarise_mpcc_trials(
     rows: list[dict[str, Any]],
     strategies: list[str],
@@ -414,11 +405,11 @@ def run_mpcc_trials(
     The JSON's top-level ``success_at``, ``mean_abs_error_mm`` and ``safety_violations`` are
     dicts strategy -> value (module docstring); ``strategies`` holds the full summaries.
     """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
 
-    from assemblykit.evaluate import make_run_dir
+    from assemblykit.control.trials import TRIAL_KEY_DROP
     from assemblykit.sim.mpcc import MpccConfig, ensure_offscreen_gl
+    from assemblykit.sim.record import run_episodes
+    from assemblykit.tasks.bench import open_run
 
     if cfg.models:
         scene_d = json.loads((Path(cfg.models[0]) / ALIGNER_FILE).read_text())["dataset_config"]
@@ -453,59 +444,62 @@ def run_mpcc_trials(
         }  # fmt: skip
         for i in range(cfg.trials)
     ]
-    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, "assemble-mpcc")
-    run.mkdir(parents=True, exist_ok=True)
-    cfg.to_toml(run / "config.toml")
-    t0 = time.perf_counter()
-    ensure_offscreen_gl()  # inherited by the spawned processes; this one never renders
-    args = (params, cfg.workers, ray_address, progress)
-    if ray_address is not None or (cfg.workers > 1 and cfg.trials > 1):
-        results = _collect(*args)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(1, mp_context=ctx) as ex:
-            results = ex.submit(_collect, *args).result()
-    rows = [r for trial in results for r in trial]
-    frames = next((r.pop("vision_frames") for r in rows if "vision_frames" in r), None)
-    flat = [
-        {k: v for k, v in r.items() if k not in ("alignment", "latency_s", "safety_events")}
-        for r in rows
-    ]
-    write_csv(run / "results.csv", flat)
-    summary = summarise_mpcc_trials(rows, names, tolerance_mm=cfg.tolerance_mm)
-    sig = [half_normal_sigma_for_mean(m) for m in CALIBRATION_ERROR_MEAN_MM]
-    doc = json_safe(
-        {
-            "task": "mpcc",
-            "models": list(cfg.models),
-            "trials": cfg.trials,
-            "seed": cfg.seed,
-            "scene": {
-                k: scene_d[k] for k in ("connector", "height", "width", "hover_mm", "friction")
-            },
-            "calibration_error": {
-                "paper_mean_abs_mm": list(CALIBRATION_ERROR_MEAN_MM),
-                "distribution": "per axis: min(|N(0, sigma^2)|, 2.6 mm) with a random sign",
-                "sigma_mm": sig,
-                "drawn_mean_abs_mm": np.abs(errors).mean(axis=0).tolist(),
-            },
-            "safety_limits": limits,
-            "strategy_params": strategy,
-            "ci_method": "Wilson score interval, 95 %",
-            "strategies": summary,
-            "success_at": {s: summary[s]["success_at"] for s in names},
-            "mean_abs_error_mm": {s: summary[s]["mean_abs_error_mm"] for s in names},
-            "safety_violations": {s: summary[s]["safety_violations"] for s in names},
-            "wall_seconds": time.perf_counter() - t0,
-            "run_dir": str(run),
-        }
-    )
-    write_json(run / "metrics.json", doc)
-    write_json(
-        run / "alignment.json",
-        json_safe([{"strategy": r["strategy"], "trial": r["trial"], "steps": r["alignment"]} for r in rows if r["alignment"]]),
+    run, journal = open_run(
+        cfg, "assemble-mpcc", run_dir, total=len(params), what="trials", drop=TRIAL_KEY_DROP,
+        extra={"scene": scene_d},
     )  # fmt: skip
-    from assemblykit.control._mpcc_report import write_mpcc_report
+    with journal.interruptible(late="complete"):
+        run.mkdir(parents=True, exist_ok=True)
+        cfg.to_toml(run / "config.toml")
+        t0 = time.perf_counter()
+        ensure_offscreen_gl()  # inherited by the spawned processes; this one never renders
+        results = run_episodes(
+            _mpcc_trial, params, keys=[f"trial{i:06d}" for i in range(len(params))],
+            workers=cfg.workers, ray_address=ray_address, progress=progress,
+            description="mpcc trials", journal=journal, isolate=True,
+        )  # fmt: skip
+        rows = [r for trial in results for r in trial]
+        frames = next((r.pop("vision_frames") for r in rows if "vision_frames" in r), None)
+        flat = [
+            {k: v for k, v in r.items() if k not in ("alignment", "latency_s", "safety_events")}
+            for r in rows
+        ]
+        write_csv(run / "results.csv", flat)
+        summary = summarise_mpcc_trials(rows, names, tolerance_mm=cfg.tolerance_mm)
+        sig = [half_normal_sigma_for_mean(m) for m in CALIBRATION_ERROR_MEAN_MM]
+        doc = json_safe(
+            {
+                "task": "mpcc",
+                "models": list(cfg.models),
+                "trials": cfg.trials,
+                "seed": cfg.seed,
+                "scene": {
+                    k: scene_d[k] for k in ("connector", "height", "width", "hover_mm", "friction")
+                },
+                "calibration_error": {
+                    "paper_mean_abs_mm": list(CALIBRATION_ERROR_MEAN_MM),
+                    "distribution": "per axis: min(|N(0, sigma^2)|, 2.6 mm) with a random sign",
+                    "sigma_mm": sig,
+                    "drawn_mean_abs_mm": np.abs(errors).mean(axis=0).tolist(),
+                },
+                "safety_limits": limits,
+                "strategy_params": strategy,
+                "ci_method": "Wilson score interval, 95 %",
+                "strategies": summary,
+                "success_at": {s: summary[s]["success_at"] for s in names},
+                "mean_abs_error_mm": {s: summary[s]["mean_abs_error_mm"] for s in names},
+                "safety_violations": {s: summary[s]["safety_violations"] for s in names},
+                "wall_seconds": time.perf_counter() - t0,
+                "run_dir": str(run),
+            }
+        )
+        write_json(run / "metrics.json", doc)
+        write_json(
+            run / "alignment.json",
+            json_safe([{"strategy": r["strategy"], "trial": r["trial"], "steps": r["alignment"]} for r in rows if r["alignment"]]),
+        )  # fmt: skip
+        from assemblykit.control._mpcc_report import write_mpcc_report
 
-    write_mpcc_report(run, doc, rows, names, frames, cfg)
+        write_mpcc_report(run, doc, rows, names, frames, cfg)
+        journal.finish()
     return doc

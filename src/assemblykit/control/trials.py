@@ -229,8 +229,7 @@ def run_peg_trials(
     run_dir : path, optional
         Default ``cfg.out/assemble-peg/<timestamp>``.
     """
-    from assemblykit.evaluate import make_run_dir
-    from assemblykit.sim.record import run_episodes
+    from assemblykit.tasks.bench import open_run
 
     scene_d = _scene_config(cfg.model, scene)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1]))
@@ -253,13 +252,30 @@ def run_peg_trials(
         }
         for i in range(cfg.trials)
     ]
-    run = Path(run_dir) if run_dir else make_run_dir(cfg.out, "assemble-peg")
+    run, journal = open_run(
+        cfg, "assemble-peg", run_dir, total=cfg.trials, what="trials", drop=TRIAL_KEY_DROP,
+        extra={"scene": scene_d},
+    )  # fmt: skip
+    with journal.interruptible(late="complete"):
+        doc = _finish_peg_trials(cfg, params, run, journal, scene_d, limits, ray_address, progress)
+        journal.finish()
+    return doc
+
+
+#: Config fields that do not change the trial results (kept out of the resume key).
+TRIAL_KEY_DROP = ("out", "figures", "workers", "gif")
+
+
+def _finish_peg_trials(cfg, params, run, journal, scene_d, limits, ray_address, progress):
+    from assemblykit.sim.record import run_episodes
+
     run.mkdir(parents=True, exist_ok=True)
     cfg.to_toml(run / "config.toml")
     t0 = time.perf_counter()
     results = run_episodes(
-        _peg_trial, params, workers=cfg.workers, ray_address=ray_address, progress=progress,
-        description="peg trials",
+        _peg_trial, params, keys=[f"trial{i:06d}" for i in range(len(params))],
+        workers=cfg.workers, ray_address=ray_address, progress=progress,
+        description="peg trials", journal=journal,
     )  # fmt: skip
     rows = [r for trial in results for r in trial]
     flat = [

@@ -168,6 +168,7 @@ def run_episodes(
     description: str = "episodes",
     keep_results: bool = True,
     journal: Any = None,
+    isolate: bool = False,
 ) -> list[Any]:
     """Run ``fn(params)`` for every ``params``; optionally record each result to HDF5.
 
@@ -202,6 +203,9 @@ def run_episodes(
     journal : assemblykit._resume.Journal, optional
         Keep each result (JSON with arrays) in this journal under its key as it finishes;
         keys already in it are not run again and their recorded results are returned.
+    isolate : bool, default False
+        Never run ``fn`` in this process: with one worker, a spawned one-process pool (for
+        episodes that render: EGL must not start in a process that imports torch later).
 
     Returns
     -------
@@ -286,7 +290,7 @@ def run_episodes(
             advance = (lambda: prog.advance(task)) if prog is not None else (lambda: None)
             if ray_address is not None:
                 _run_ray(fn, params, todo, ray_address, finished, advance)
-            elif workers == 1 or len(todo) <= 1:
+            elif (workers == 1 or len(todo) <= 1) and not (isolate and todo):
                 for i in todo:
                     finished(i, fn(params[i]))
                     advance()

@@ -321,17 +321,29 @@ def run_key(cfg: Config, drop: tuple[str, ...] = ("out", "figures")) -> str:
     return config_key(d)
 
 
-def open_run(cfg: Config, name: str, run_dir: str | Path | None, *, total: int, what="fits"):
+def open_run(
+    cfg: Config,
+    name: str,
+    run_dir: str | Path | None,
+    *,
+    total: int,
+    what="fits",
+    drop: tuple[str, ...] = ("out", "figures"),
+    extra: dict[str, Any] | None = None,
+):
     """``(run directory, Journal)`` of a run: ``run_dir`` when given (resumed if it holds
     an unfinished journal of the same configuration), else the newest unfinished run of
     this configuration under ``cfg.out`` (an interrupted run: resumed), else a new
-    timestamped one."""
+    timestamped one. ``drop`` names config fields that do not change the results (they
+    stay out of the journal key); ``extra`` adds inputs that are not in the config."""
     import sys
 
-    from assemblykit._resume import Journal, find_unfinished
+    from assemblykit._resume import Journal, config_key, find_unfinished
     from assemblykit.evaluate import make_run_dir
 
-    key = run_key(cfg)
+    key = run_key(cfg, drop)
+    if extra:
+        key = config_key({"config": key, **extra})
     run = Path(run_dir) if run_dir else find_unfinished(cfg.out, key)
     if run is None:
         run = make_run_dir(cfg.out, name)
