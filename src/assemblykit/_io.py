@@ -84,3 +84,29 @@ def _csv_cell(v: Any) -> Any:
     if isinstance(v, (list, tuple, dict)):
         return json.dumps(json_safe(v))
     return v
+
+
+def read_manifest(path: str | Path, *, objects: Sequence[str] = (), written_by: str = "") -> dict:
+    """A JSON object file (a run directory's manifest) with one clear error naming the file.
+
+    ``objects`` are fields that must hold JSON objects; ``written_by`` names what writes the
+    file, for the message when it is missing.
+    """
+    import json
+
+    from assemblykit.errors import FormatError
+
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        hint = f"; --model needs a directory written by {written_by}" if written_by else ""
+        raise FormatError(f"{path}: missing{hint}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FormatError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise FormatError(f"{path}: must hold a JSON object")
+    for key in objects:
+        if not isinstance(doc.get(key), dict):
+            raise FormatError(f"{path}: field {key!r} must be an object")
+    return doc

@@ -167,18 +167,13 @@ def train_caec_model(
 
 def load_caec_model(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     """The fitted model and its ``caec_model.json`` from a :func:`train_caec_model` directory."""
+    from assemblykit._io import read_manifest
     from assemblykit.models._hvdssn import load_hvdssn
 
     run_dir = Path(run_dir)
-    path = run_dir / MODEL_FILE
-    try:
-        info = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FormatError(f"{path}: missing; --model needs a directory written by train_caec_model") from None  # fmt: skip
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(info, dict) or not isinstance(info.get("dataset_config"), dict):
-        raise FormatError(f"{path}: field 'dataset_config' must be an object")
+    info = read_manifest(
+        run_dir / MODEL_FILE, objects=("dataset_config",), written_by="train_caec_model"
+    )
     return load_hvdssn(run_dir), info
 
 

@@ -168,19 +168,14 @@ def train_mpcc_aligner(
 
 def load_mpcc_aligner(run_dir: str | Path) -> tuple[Any, dict[str, Any]]:
     """The fitted DSNN and its ``aligner.json`` from a :func:`train_mpcc_aligner` directory."""
+    from assemblykit._io import read_manifest
     from assemblykit.models._siamese import load_siamese
 
     run_dir = Path(run_dir)
-    path = run_dir / ALIGNER_FILE
-    try:
-        info = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FormatError(f"{path}: missing; --model needs a directory written by train_mpcc_aligner") from None  # fmt: skip
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"{path}: not valid JSON ({exc})") from None
-    for key in ("dataset_config", "target_scale"):
-        if not isinstance(info.get(key), dict):
-            raise FormatError(f"{path}: field {key!r} must be an object")
+    info = read_manifest(
+        run_dir / ALIGNER_FILE, objects=("dataset_config", "target_scale"),
+        written_by="train_mpcc_aligner",
+    )  # fmt: skip
     return load_siamese(run_dir), info
 
 
