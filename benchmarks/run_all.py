@@ -137,6 +137,14 @@ def bench_latency_dsnn(tmp: Path) -> dict:
     return _json_of("control_latency.py", args, tmp)
 
 
+def bench_latency_hvdssn(tmp: Path) -> dict:
+    # seed 002's causal step, cpu config, against its 8 ms cycle (the paper config takes
+    # seconds per step on a CPU: `control_latency.py --hvdssn paper`)
+    args = ["--hvdssn", "cpu", "--backend", "both", "--threads", "1", str(os.cpu_count() or 1),
+            "--dsnn-repeats", "1000", "--dsnn-budget-s", "45"]  # fmt: skip
+    return _json_of("control_latency.py", args, tmp)
+
+
 def bench_scaleout(tmp: Path) -> dict:
     # `simulate peg` and `assemble peg` with 1 and 2 workers, outputs compared (scaleout.py)
     return _json_of("scaleout.py", ["--workers", "2", "--trials", "40"], tmp)
@@ -152,6 +160,7 @@ BENCHMARKS = {
     "latency-dnn": bench_latency_dnn,
     "latency-cnn1d": bench_latency_cnn1d,
     "latency-dsnn": bench_latency_dsnn,
+    "latency-hvdssn": bench_latency_hvdssn,
     "scaleout": bench_scaleout,
 }
 
@@ -236,9 +245,10 @@ def rows_for(name: str, r: dict) -> list[list[str]]:
         torch_model_p99 = {
             row["threads"]: row["predict"]["p99_ms"] for row in torch_rows if "predict" in row
         }
-        what = "DSNN cpu config predict_step" if name == "latency-dsnn" else (
-            f"{r['model'].split(':')[0]} predict-and-command (peg, 1 x 20 x 10)"
-        )  # fmt: skip
+        what = {
+            "latency-dsnn": "DSNN cpu config predict_step",
+            "latency-hvdssn": "HV-DSSN cpu config predict_step (seed 002, 18 x 64 x 64)",
+        }.get(name, f"{r['model'].split(':')[0]} predict-and-command (peg, 1 x 20 x 10)")
         for row in r["rows"]:
             ours = f"{row['p50_ms']:.3f} / {row['p99_ms']:.3f} / {row['max_ms']:.3f}"
             peer, ratio = "—", "—"
@@ -284,16 +294,6 @@ def rows_for(name: str, r: dict) -> list[list[str]]:
     return out
 
 
-HVDSSN_ROW = [
-    "HV-DSSN vision+tactile CPU config (seed 002) predict-and-command",
-    "not built",
-    "—",
-    "—",
-    "p99 ≤ 8 ms (seed 002's 125 Hz cycle)",
-    "gap: the HV-DSSN network does not exist in assemblykit yet; nothing to time",
-]
-
-
 def write_markdown(results: dict, errors: dict, path: Path, meta: dict) -> None:
     head = ["measurement", "ours", "peer", "ratio", "target", "met?"]
     lines = [
@@ -328,8 +328,6 @@ def write_markdown(results: dict, errors: dict, path: Path, meta: dict) -> None:
         else:
             continue
         lines += ["| " + " | ".join(c.replace("|", "/") for c in row) + " |" for row in rows]
-        if name == "latency-dsnn":
-            lines.append("| " + " | ".join(HVDSSN_ROW) + " |")
     lines += [
         "",
         "Notes: encodings and kNN-DTW come from `benchmarks/encodings.py` / `knn_dtw.py` (the "

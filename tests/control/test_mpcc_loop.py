@@ -98,7 +98,7 @@ def _robot_without_gl(scene, error):
 def test_iterative_alignment_follows_algorithm_1(scene):
     robot = _robot_without_gl(scene, (2.0, -1.6))
     oracle = _Oracle(robot, lambda e, k: 0.5 * e)  # sees half the error: halves it per move
-    st = MpccAssembly(oracle, max_attempts=1)
+    st = MpccAssembly(oracle, max_attempts=1, carry_state=True)
     res = run_mpcc_strategy(robot, st, limits=LIMITS, time_limit_s=2.0)
     # t=0: Δ = (1.0, -0.8) outside D = 0.8 -> move; t=1: Δ = (0.5, -0.4) inside -> stop
     assert res.iterations == 1 and len(res.alignment) == 2 and oracle.calls == 2
@@ -108,6 +108,9 @@ def test_iterative_alignment_follows_algorithm_1(scene):
     np.testing.assert_allclose(st.centre, [-1.5, 1.2], atol=0.05)  # believed frame: -(Δ0 + Δ1)
     np.testing.assert_allclose(res.aligned_offset_mm, [0.5, -0.4], atol=0.06)
     assert st._state == 2  # the LSTM state is carried from image to image
+    reset = MpccAssembly(_Oracle(robot, lambda e, k: 0.5 * e), max_attempts=1)
+    run_mpcc_strategy(_robot_without_gl(scene, (2.0, -1.6)), reset, limits=LIMITS, time_limit_s=2.0)
+    assert reset._state == 1  # default: every image starts from a fresh state
 
     robot = _robot_without_gl(scene, (0.5, 0.5))
     flip = _Oracle(robot, lambda e, k: np.array([1.0, 0.0]) * (-1) ** k)  # never inside D

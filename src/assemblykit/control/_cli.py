@@ -129,6 +129,12 @@ def mpcc(
     friction: float = typer.Option(
         None, "--friction", help="Pin/hole friction of the trial scene (default: the dataset's)."
     ),
+    carry_state: bool = typer.Option(
+        False,
+        "--carry-state/--reset-state",
+        help="Carry the LSTM state across alignment steps (only for an aligner trained on "
+        "alignment sequences; one from `train` is fitted on single steps).",
+    ),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
@@ -143,7 +149,7 @@ def mpcc(
         cfg = MpccTrialConfig(
             models=list(model or []), trials=trials, seed=seed, calibration_only=not no_baseline,
             max_attempts=max_attempts, max_force_n=max_force, workers=workers, out=out,
-            scene={} if friction is None else {"friction": friction},
+            scene={} if friction is None else {"friction": friction}, carry_state=carry_state,
         )  # fmt: skip
         doc = run_mpcc_trials(cfg, ray_address=ray_address, progress=not json_out)
     except (AssemblyKitError, ValueError) as exc:

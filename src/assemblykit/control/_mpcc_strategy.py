@@ -115,8 +115,12 @@ class MpccAssembly:
         ``T`` (seed 003 §3.3, §4.3.2).
     gain : float, default 1.0
         ``f(Δ) = -gain · Δ``.
-    carry_state : bool, default True
-        Carry the LSTM state between alignment images.
+    carry_state : bool, default False
+        Carry the LSTM state between alignment images. Only for an aligner trained on
+        alignment sequences: one trained on single samples (``assemblykit train``, whose mpcc
+        "sequences" would be 20 unrelated offsets sharing a reference) repeats its first
+        answer when the state is carried (measured on 200 trials: success at the first
+        attempt 14.5-19.5 % carried, 79-82.5 % reset; seed 003 reports 83.1 %).
     move_speed_mm_s : float, default 25
         Free-air speed of alignment moves, lifts and shifts.
     settle_s : float, default 0.6
@@ -160,7 +164,7 @@ class MpccAssembly:
         tolerance_mm: float = 0.8,
         max_iterations: int = 7,
         gain: float = 1.0,
-        carry_state: bool = True,
+        carry_state: bool = False,
         move_speed_mm_s: float = 25.0,
         settle_s: float = 0.6,
         approach_speed_mm_s: float = 10.0,

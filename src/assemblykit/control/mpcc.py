@@ -207,7 +207,7 @@ class MpccTrialConfig(Config):
     max_attempts: int = 10
     tolerance_mm: float = 0.8
     max_iterations: int = 7
-    carry_state: bool = True
+    carry_state: bool = False
     block_force_n: float = 10.0
     press_speed_mm_s: float = 2.0
     ring_angle_deg: float = 90.0
