@@ -961,7 +961,12 @@ def write_regression_report(
         + (f", scaled; errors in {unit} via meta['target_scale']" if unit else "")
         + f". Produced by: {produced}."
     )
-    rep.heading("Position error per axis (seed 003 Table 1 analogue)")
+    from assemblykit.registry import MODELS, parse_spec
+
+    seeds = {MODELS.get(parse_spec(m["spec"])[0]).tags.get("seed") for m in models}
+    # seed 002 (6-DoF visuo-tactile) reports the mean error per axis in its Tables 1 and 2
+    paper = "seed 002 Tables 1-2" if seeds == {"002"} else "seed 003 Table 1"
+    rep.heading(f"Error per axis ({paper} analogue)")
     heads = ["model"]
     for a, u in zip(axes, shown, strict=True):
         heads += [f"{a} max AE [{u}]", f"{a} min AE [{u}]", f"{a} mean AE [{u}]"]
@@ -982,7 +987,7 @@ def write_regression_report(
         ),
     )
     if unit:
-        rep.heading("Position error per axis in the targets' scale")
+        rep.heading("Error per axis in the targets' scale")
         rep.table(
             ["model"] + [f"{a} {s}" for a in axes for s in ("max AE", "min AE", "mean AE", "RMSE")],
             [
@@ -996,7 +1001,7 @@ def write_regression_report(
             ],
             caption=f"targets as stored ({doc['target_scale'].get('formula', 'scaled')})",
         )
-    rep.heading("Size and speed (seed 003 Table 2 analogue)")
+    rep.heading("Size and speed (seed 003 Table 2 analogue: parameters, response time)")
     rep.table(
         ["model", "network config", "params", "params (M)", "response (ms)"]
         + [f"{a} mean AE [{u}]" for a, u in zip(axes, shown, strict=True)]
