@@ -83,7 +83,6 @@ import json
 import os
 import types
 from collections.abc import Callable
-from math import ceil
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +110,6 @@ from assemblykit.models._siamese import (
 )
 from assemblykit.models._torch_base import (
     _COMMON_RULES,
-    _OPTIMIZERS,
     QUICK_MAX_EPOCHS,
     QUICK_PATIENCE,
     _plain,
@@ -793,19 +791,7 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         )  # fmt: skip
 
     def _make_net(self, module: nn.Module, callbacks: list[Any], **kw: Any) -> _HVNet:
-        optimizer, default_lr = _OPTIMIZERS[self.optimizer]
-        return _HVNet(
-            module,
-            criterion=nn.MSELoss,  # unused: get_loss is the Euclidean loss
-            optimizer=optimizer,
-            optimizer__weight_decay=float(self.weight_decay),
-            lr=default_lr if self.lr is None else float(self.lr),
-            batch_size=int(kw.pop("batch_size", self.batch_size)),
-            callbacks=callbacks,
-            device=resolve_device(self.device),
-            verbose=int(self.verbose),
-            **kw,
-        )
+        return siamese.make_sequence_net(self, _HVNet, module, callbacks, **kw)
 
     def _check_y(self, y: Any, n: int) -> np.ndarray:
         if y is None:
@@ -856,13 +842,7 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
 
         seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max))
         rng = np.random.default_rng(seed)
-        n_seq = len(index)
-        n_valid = ceil(self.valid_fraction * n_seq) if self.valid_fraction > 0 else 0
-        order = rng.permutation(n_seq)
-        if 1 <= n_valid < n_seq:
-            valid_seq, train_seq = np.sort(order[:n_valid]), np.sort(order[n_valid:])
-        else:
-            valid_seq, train_seq = None, np.arange(n_seq)
+        valid_seq, train_seq = siamese.hold_out_sequences(len(index), self.valid_fraction, rng)
         train_samples = index[train_seq][index[train_seq] >= 0]
         epochs, patience = int(self.max_epochs), self.patience
         if self.quick:

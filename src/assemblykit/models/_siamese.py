@@ -622,6 +622,39 @@ def sequences_per_batch(batch_size: int, lengths: np.ndarray) -> int:
     return max(1, int(round(int(batch_size) / max(mean_len, 1.0))))
 
 
+def make_sequence_net(
+    est: Any, net_class: type, module: nn.Module, callbacks: list[Any], **kw: Any
+) -> Any:
+    """The skorch net of a sequence estimator (``est``'s optimizer, lr, weight decay,
+    device, verbosity; ``batch_size`` from ``kw`` or ``est``). The criterion is unused: the
+    net's ``get_loss`` is the family's masked loss."""
+    optimizer, default_lr = _OPTIMIZERS[est.optimizer]
+    return net_class(
+        module,
+        criterion=nn.MSELoss,
+        optimizer=optimizer,
+        optimizer__weight_decay=float(est.weight_decay),
+        lr=default_lr if est.lr is None else float(est.lr),
+        batch_size=int(kw.pop("batch_size", est.batch_size)),
+        callbacks=callbacks,
+        device=resolve_device(est.device),
+        verbose=int(est.verbose),
+        **kw,
+    )
+
+
+def hold_out_sequences(
+    n_seq: int, valid_fraction: float, rng: np.random.Generator
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """``(valid, train)`` sequence indices: a random ``valid_fraction`` of whole sequences
+    held out (None when that leaves nothing to train on or the fraction is 0)."""
+    n_valid = ceil(valid_fraction * n_seq) if valid_fraction > 0 else 0
+    order = rng.permutation(n_seq)
+    if 1 <= n_valid < n_seq:
+        return np.sort(order[:n_valid]), np.sort(order[n_valid:])
+    return None, np.arange(n_seq)
+
+
 def _sequences(n: int, sequence_ids: Any) -> tuple[np.ndarray, np.ndarray]:
     """Sample indices ``(S, T)`` (-1 = padding) and lengths ``(S,)`` of the sequences."""
     if sequence_ids is None:
@@ -760,19 +793,7 @@ class DSNNRegressor(RegressorMixin, BaseEstimator):
         )  # fmt: skip
 
     def _make_net(self, module: nn.Module, callbacks: list[Any], **kw: Any) -> _SequenceNet:
-        optimizer, default_lr = _OPTIMIZERS[self.optimizer]
-        return _SequenceNet(
-            module,
-            criterion=nn.MSELoss,  # unused: get_loss is the masked MSE
-            optimizer=optimizer,
-            optimizer__weight_decay=float(self.weight_decay),
-            lr=default_lr if self.lr is None else float(self.lr),
-            batch_size=int(kw.pop("batch_size", self.batch_size)),
-            callbacks=callbacks,
-            device=resolve_device(self.device),
-            verbose=int(self.verbose),
-            **kw,
-        )
+        return make_sequence_net(self, _SequenceNet, module, callbacks, **kw)
 
     def _schedule(self) -> tuple[int, int | None, int]:
         epochs, patience, pre = int(self.max_epochs), self.patience, int(self.pretrain_epochs)
@@ -829,13 +850,7 @@ class DSNNRegressor(RegressorMixin, BaseEstimator):
 
         seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max))
         rng = np.random.default_rng(seed)
-        n_seq = len(index)
-        n_valid = ceil(self.valid_fraction * n_seq) if self.valid_fraction > 0 else 0
-        order = rng.permutation(n_seq)
-        if 1 <= n_valid < n_seq:
-            valid_seq, train_seq = np.sort(order[:n_valid]), np.sort(order[n_valid:])
-        else:
-            valid_seq, train_seq = None, np.arange(n_seq)
+        valid_seq, train_seq = hold_out_sequences(len(index), self.valid_fraction, rng)
         train_samples = index[train_seq][index[train_seq] >= 0]
         epochs, patience, pre_epochs = self._schedule()
 
