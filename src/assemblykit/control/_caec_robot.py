@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from assemblykit.control._mpcc_robot import TwinSensors
 from assemblykit.control.safety import SAFETY_KINDS, SafeRobot, SafetyLimits
 from assemblykit.errors import ConfigError, SafetyError
 
@@ -196,7 +197,7 @@ class PoseSafeRobot(SafeRobot):
         super().step(seconds)
 
 
-class CaecTwinRobot:
+class CaecTwinRobot(TwinSensors):
     """The CAEC twin as a 6-DoF robot with cameras and taxels (module docstring).
 
     Parameters
@@ -337,27 +338,6 @@ class CaecTwinRobot:
         p, R = self.scene.tool_pose()
         rv = Rotation.from_matrix(self._R0.T @ R).as_rotvec()
         return np.concatenate([(p - self._p0) * 1e3, rv])
-
-    def wrench(self) -> np.ndarray:
-        """F/T (6,) on the tool, world axes, tared in free air (pressing reads Fz > 0)."""
-        return self._wrench.copy()
-
-    def joint_torques(self) -> tuple[np.ndarray, np.ndarray]:
-        d = self.scene.data
-        return d.qfrc_constraint[:6].copy(), d.qfrc_actuator[:6].copy()
-
-    def history(self, n: int) -> np.ndarray:
-        rows = list(self._hist)[-int(n) :]
-        out = np.zeros((6, int(n)))
-        if rows:
-            out[:, -len(rows) :] = np.asarray(rows).T
-        return out
-
-    def time(self) -> float:
-        return float(self.scene.data.time)
-
-    def sensor_time(self) -> float:
-        return float(self.scene.data.time)
 
     def true_deviation(self) -> np.ndarray:
         """The face's deviation from the target (6,) [mm, deg] (reports only)."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
+from typing import Any
 
 
 def ensure_offscreen_gl() -> None:
@@ -43,3 +44,20 @@ def offscreen_env() -> Iterator[None]:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+_SCENES: dict[str, Any] = {}
+
+
+def worker_scene(scene_cls: Any, config_cls: Any, cfg_dict: dict[str, Any]) -> Any:
+    """One compiled scene per worker process (its GL contexts are reused across trials);
+    a trial with another config closes the old scene first."""
+    import json
+
+    key = json.dumps([scene_cls.__name__, cfg_dict], sort_keys=True)
+    if key not in _SCENES:
+        for s in _SCENES.values():
+            s.close()
+        _SCENES.clear()
+        _SCENES[key] = scene_cls(config_cls.from_dict(cfg_dict))
+    return _SCENES[key]

@@ -44,6 +44,7 @@ __all__ = [
     "CALIBRATION_ERROR_MEAN_MM",
     "CALIBRATION_ERROR_MAX_MM",
     "MpccTwinRobot",
+    "TwinSensors",
     "draw_calibration_errors",
     "half_normal_sigma_for_mean",
     "prepare_render_process",
@@ -104,7 +105,34 @@ def prepare_render_process() -> None:
     ensure_offscreen_gl()
 
 
-class MpccTwinRobot:
+class TwinSensors:
+    """The sensor side of the Robot protocol for a 6-joint twin robot holding ``scene``
+    (with ``data``), the tared wrench ``_wrench`` and the sample deque ``_hist``."""
+
+    def wrench(self) -> np.ndarray:
+        """Tared F/T (6,): environment on the tool, world axes (pressing reads Fz > 0)."""
+        return self._wrench.copy()
+
+    def joint_torques(self) -> tuple[np.ndarray, np.ndarray]:
+        """(constraint torques, actuator torques) of the 6 arm joints [N·m]."""
+        d = self.scene.data
+        return d.qfrc_constraint[:6].copy(), d.qfrc_actuator[:6].copy()
+
+    def history(self, n: int) -> np.ndarray:
+        rows = list(self._hist)[-int(n) :]
+        out = np.zeros((6, int(n)))
+        if rows:
+            out[:, -len(rows) :] = np.asarray(rows).T
+        return out
+
+    def time(self) -> float:
+        return float(self.scene.data.time)
+
+    def sensor_time(self) -> float:
+        return float(self.scene.data.time)
+
+
+class MpccTwinRobot(TwinSensors):
     """The MPCC twin as a :class:`~assemblykit.control.robot.Robot` with cameras and a ring.
 
     Parameters
@@ -243,28 +271,6 @@ class MpccTwinRobot:
         axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
         rv = axis * (ang / (2 * math.sin(ang))) if ang > 1e-9 else axis / 2
         return np.concatenate([p, rv])
-
-    def wrench(self) -> np.ndarray:
-        """Tared F/T (6,): environment on the tool, world axes (pressing reads Fz > 0)."""
-        return self._wrench.copy()
-
-    def joint_torques(self) -> tuple[np.ndarray, np.ndarray]:
-        """(constraint torques, actuator torques) of the 6 arm joints [N·m]."""
-        d = self.scene.data
-        return d.qfrc_constraint[:6].copy(), d.qfrc_actuator[:6].copy()
-
-    def history(self, n: int) -> np.ndarray:
-        rows = list(self._hist)[-int(n) :]
-        out = np.zeros((6, int(n)))
-        if rows:
-            out[:, -len(rows) :] = np.asarray(rows).T
-        return out
-
-    def time(self) -> float:
-        return float(self.scene.data.time)
-
-    def sensor_time(self) -> float:
-        return float(self.scene.data.time)
 
     def true_offset_mm(self) -> np.ndarray:
         """Female face centre minus the actual pin-tip centre (3,) [mm] (reports only)."""

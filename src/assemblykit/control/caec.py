@@ -368,21 +368,15 @@ def summarise_caec_trials(
     return out
 
 
-_SCENES: dict[str, Any] = {}
 _MODELS: dict[str, Any] = {}
 
 
 def _scene(cfg_dict: dict[str, Any]) -> Any:
     """One compiled scene per worker (its GL contexts are reused across trials)."""
+    from assemblykit.control._gl import worker_scene
     from assemblykit.sim.caec import CaecConfig, CaecScene
 
-    key = json.dumps(cfg_dict, sort_keys=True)
-    if key not in _SCENES:
-        for s in _SCENES.values():
-            s.close()
-        _SCENES.clear()
-        _SCENES[key] = CaecScene(CaecConfig.from_dict(cfg_dict))
-    return _SCENES[key]
+    return worker_scene(CaecScene, CaecConfig, cfg_dict)
 
 
 def _model(path: str) -> Any:

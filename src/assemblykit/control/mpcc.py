@@ -262,21 +262,15 @@ def _labels(models: list[str]) -> list[str]:
     return out
 
 
-_SCENES: dict[str, Any] = {}
 _ALIGNERS: dict[str, Any] = {}
 
 
 def _scene(cfg_dict: dict[str, Any]) -> Any:
     """One compiled scene per worker (its GL contexts are reused across trials)."""
+    from assemblykit.control._gl import worker_scene
     from assemblykit.sim.mpcc import MpccConfig, MpccScene
 
-    key = json.dumps(cfg_dict, sort_keys=True)
-    if key not in _SCENES:
-        for s in _SCENES.values():
-            s.close()
-        _SCENES.clear()
-        _SCENES[key] = MpccScene(MpccConfig.from_dict(cfg_dict))
-    return _SCENES[key]
+    return worker_scene(MpccScene, MpccConfig, cfg_dict)
 
 
 def _aligner(path: str) -> tuple[Any, dict[str, Any]]:
