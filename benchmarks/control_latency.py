@@ -19,7 +19,11 @@ exports it (``model/model.onnx``) and times ONNX Runtime too; ``--threads`` list
 counts to time (torch threads and ONNX Runtime intra-op threads alike). Trials run until
 ``--cycles`` cycles (and ``--trials`` trials) are timed; the first ``--warmup`` cycles of a
 setting are not counted. Prints p50 / p99 / max [ms] against ``--target-ms`` (default 1 ms:
-the force/torque target; the 20 ms cycle is printed as well).
+the force/torque target; the 20 ms cycle is printed as well), and the same statistics of
+parts of the step (:func:`time_strategy`): the predictor call alone, the step's CPU time
+(on a loaded machine the wall-clock tail is mostly other processes' turns: compare the two)
+and the step without the twin robot's inverse kinematics (the arm's own controller does
+that on real hardware).
 
 ``--dsnn`` times the seed-003 Siamese aligner's ``predict_step`` (the DSNN ``cpu`` config on
 two 96 px cameras, weights from a one-epoch fit on random images: latency does not depend
@@ -98,16 +102,33 @@ class _TimedPredictor:
 
 def time_strategy(
     pred, *, cycles: int, trials: int, warmup: int, seed: int = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Latencies [ms] of search-and-insert cycles on the peg twin with predictor ``pred``,
-    and of the predictor calls within them."""
+) -> dict[str, np.ndarray]:
+    """Per-cycle figures [ms] of search-and-insert on the peg twin with predictor ``pred``.
+
+    Returns a dict of arrays, one value per timed cycle (after ``warmup``):
+
+    - ``wall``: the predict-and-command step as the loop times it (``latency_s``):
+      ``select_action`` (channel selection, model, decision) and the safety layer's
+      ``move_relative``, which hands the command on to the robot;
+    - ``cpu``: the CPU time of this process in that step (``time.process_time``; with one
+      thread the work of the step itself, so ``wall`` - ``cpu`` is time the OS gave to other
+      processes, which a loaded machine adds to the tail);
+    - ``robot``: the wall time inside the twin robot's own ``move_relative`` within the
+      step: its inverse kinematics, the work a real arm's Cartesian controller does;
+    - ``controller``: ``wall`` - ``robot``, what runs on the controller's side;
+    - ``predict``: the predictor calls (one per cycle that predicts).
+    """
     from assemblykit.control import SearchAndInsert
     from assemblykit.control._loop import run_strategy
+    from assemblykit.control.safety import SafeRobot
     from assemblykit.control.twin_robot import PegTwinRobot
     from assemblykit.sim.peg import PegConfig
 
     scene = PegConfig.from_dict(pred.info.get("dataset_config") or {})
     lat: list[float] = []
+    cpu: list[float] = []
+    robot_s: list[float] = []
+    cur = {"cpu0": 0.0, "robot": 0.0}
     timed = _TimedPredictor(pred)
     rng = np.random.default_rng(seed)
     i = 0
@@ -115,10 +136,45 @@ def time_strategy(
         robot = PegTwinRobot(
             scene, episode=2_000_000 + i, start_mm=tuple(rng.uniform(-15, 15, 2)), max_seconds=7
         )
-        res = run_strategy(robot, SearchAndInsert(timed, search_force_n=20.0), time_limit_s=5.0)
+        twin_move = robot.move_relative
+
+        def robot_move(delta, twin_move=twin_move):
+            t0 = time.perf_counter()
+            try:
+                return twin_move(delta)
+            finally:
+                cur["robot"] += time.perf_counter() - t0
+
+        robot.move_relative = robot_move
+        safe = SafeRobot(robot)
+        safe_move = safe.move_relative
+
+        def checked_move(delta, safe_move=safe_move):
+            safe_move(delta)  # raises SafetyError: the loop then records no latency either
+            cpu.append(time.process_time() - cur["cpu0"])
+            robot_s.append(cur["robot"])
+
+        safe.move_relative = checked_move
+        strategy = SearchAndInsert(timed, search_force_n=20.0)
+        select = strategy.select_action
+
+        def timed_select(obs, select=select):
+            cur["cpu0"], cur["robot"] = time.process_time(), 0.0
+            return select(obs)
+
+        strategy.select_action = timed_select
+        res = run_strategy(safe, strategy, time_limit_s=5.0)
         lat += res.latency_s
         i += 1
-    return np.array(lat[warmup:]) * 1e3, np.array(timed.calls[warmup:]) * 1e3
+    wall = np.array(lat[warmup:]) * 1e3
+    robot_ms = np.array(robot_s[warmup:]) * 1e3
+    return {
+        "wall": wall,
+        "cpu": np.array(cpu[warmup:]) * 1e3,
+        "robot": robot_ms,
+        "controller": wall - robot_ms,
+        "predict": np.array(timed.calls[warmup:]) * 1e3,
+    }
 
 
 def bench_predictor(args) -> dict:
@@ -139,11 +195,10 @@ def bench_predictor(args) -> dict:
                 pred = load_predictor(path, backend=backend, **kw)
                 spec = pred.info.get("spec")
                 t0 = time.perf_counter()
-                ms, model_ms = time_strategy(
-                    pred, cycles=args.cycles, trials=args.trials, warmup=args.warmup
-                )
-                row = {"backend": backend, "threads": threads, **_stats(ms, args.target_ms)}
-                row["predict"] = _stats(model_ms, args.target_ms)
+                ms = time_strategy(pred, cycles=args.cycles, trials=args.trials, warmup=args.warmup)
+                row = {"backend": backend, "threads": threads, **_stats(ms["wall"], args.target_ms)}
+                for part in ("predict", "cpu", "controller", "robot"):
+                    row[part] = _stats(ms[part], args.target_ms)
                 row["wall_s"] = time.perf_counter() - t0
                 rows.append(row)
                 _print_row(row, f"{spec} [{len(pred.channels)} x {pred.window}]")
@@ -249,12 +304,22 @@ def _time_calls(fn, n: int, warmup: int = 5, budget_s: float = np.inf) -> np.nda
     return np.array(out)
 
 
+_PARTS = {
+    "predict": "predictor call alone",
+    "cpu": "CPU time of the step",
+    "controller": "step without the twin's IK",
+    "robot": "twin's IK (robot side)",
+}
+
+
 def _print_row(row: dict, what: str) -> None:
-    if "predict" in row:
-        p = row["predict"]
+    for part, label in _PARTS.items():
+        if part not in row:
+            continue
+        p = row[part]
         print(
-            f"{what} {row['backend']:>5} {row['threads']} thread(s), predictor call alone: "
-            f"{p['cycles']} calls, p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, "
+            f"{what} {row['backend']:>5} {row['threads']} thread(s), {label}: "
+            f"{p['cycles']} values, p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, "
             f"max {p['max_ms']:.3f} ms",
             flush=True,
         )

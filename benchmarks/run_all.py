@@ -150,6 +150,14 @@ def bench_scaleout(tmp: Path) -> dict:
     return _json_of("scaleout.py", ["--workers", "2", "--trials", "40"], tmp)
 
 
+def bench_onnx_vs_torch(tmp: Path) -> dict:
+    # `assemble peg --predictor torch` vs `--predictor onnx` on the same seeds, paired: a
+    # quick joint-torque DNN trained here; spiral (no model) checks the pairing
+    args = ["--trials", "20", "--seed", "11", "--time-limit", "10",
+            "--strategy", "search-and-hop", "--strategy", "spiral"]  # fmt: skip
+    return _json_of("onnx_vs_torch.py", args, tmp, env={"OMP_NUM_THREADS": "1"})
+
+
 BENCHMARKS = {
     "encodings": bench_encodings,
     "knn-dtw": bench_knn_dtw,
@@ -162,6 +170,7 @@ BENCHMARKS = {
     "latency-dsnn": bench_latency_dsnn,
     "latency-hvdssn": bench_latency_hvdssn,
     "scaleout": bench_scaleout,
+    "onnx-vs-torch": bench_onnx_vs_torch,
 }
 
 
@@ -242,8 +251,11 @@ def rows_for(name: str, r: dict) -> list[list[str]]:
     elif name.startswith("latency"):
         torch_rows = [row for row in r["rows"] if row["backend"] == "torch"]
         torch_p99 = {row["threads"]: row["p99_ms"] for row in torch_rows}
-        torch_model_p99 = {
-            row["threads"]: row["predict"]["p99_ms"] for row in torch_rows if "predict" in row
+        torch_part_p99 = {
+            (part, row["threads"]): row[part]["p99_ms"]
+            for row in torch_rows
+            for part in ("predict", "controller", "cpu")
+            if part in row
         }
         what = {
             "latency-dsnn": "DSNN cpu config predict_step",
@@ -262,15 +274,24 @@ def rows_for(name: str, r: dict) -> list[list[str]]:
                 f"{row['cycles']} cycles",
                 ours, peer, ratio, f"p99 ≤ {row['target_ms']:g} ms", met,
             ])  # fmt: skip
-            p = row.get("predict")
-            if p:
-                peer_p = torch_model_p99.get(row["threads"])
+            parts = {
+                "predict": "the predictor call",
+                "controller": "the step without the twin's IK (the arm's side on hardware)",
+                "cpu": "the step's CPU time (wall minus other processes' turns)",
+            }
+            for part, label in parts.items():
+                p = row.get(part)
+                if not p:
+                    continue
+                peer_p = torch_part_p99.get((part, row["threads"]))
+                vs = row["backend"] == "onnx" and peer_p
                 out.append([
-                    f"  … of which the predictor call ({backend}, {row['threads']} thread(s), "
-                    f"{p['cycles']} calls)",
+                    f"  … of which {label} ({backend}, {row['threads']} thread(s), "
+                    f"{p['cycles']} values)" if part == "predict" else
+                    f"  … {label} ({backend}, {row['threads']} thread(s))",
                     f"{p['p50_ms']:.3f} / {p['p99_ms']:.3f} / {p['max_ms']:.3f}",
-                    f"torch p99 {peer_p:.3f}" if row["backend"] == "onnx" and peer_p else "—",
-                    f"{p['p99_ms'] / peer_p:.2f}" if row["backend"] == "onnx" and peer_p else "—",
+                    f"torch p99 {peer_p:.3f}" if vs else "—",
+                    f"{p['p99_ms'] / peer_p:.2f}" if vs else "—",
                     f"p99 ≤ {p['target_ms']:g} ms",
                     _yes(p["met"], f"p99 {p['p99_ms']:.2f} ms > {p['target_ms']:g} ms"),
                 ])  # fmt: skip
@@ -290,6 +311,21 @@ def rows_for(name: str, r: dict) -> list[list[str]]:
                 _f(wn), f"--workers 1 {_f(w1)}", f"{speed:.2f}x speed-up",
                 "≥ 1.2x, identical results",
                 "yes (identical results)" if speed >= 1.2 and v["identical"] else f"no: {gap}",
+            ])  # fmt: skip
+    elif name == "onnx-vs-torch":
+        for strategy, v in r["strategies"].items():
+            n, s = v["trials"], v["successes"]
+            p = v["mcnemar_p"]
+            learned = v.get("learned", True)
+            gap = f"McNemar p = {p:.3g}" if learned else f"only {v['identical']}/{n} identical"
+            out.append([
+                f"`assemble peg` {strategy}, ONNX Runtime vs torch, {n} paired trials (seed "
+                f"{r['seed']}): successes; same outcome {v['same_outcome']}/{n}, only torch / "
+                f"only ONNX {v['only_torch']}/{v['only_onnx']}",
+                f"ONNX {s['onnx']}/{n}", f"torch {s['torch']}/{n}", f"McNemar p = {p:.3g}",
+                "no difference (exact McNemar p ≥ 0.05)" if learned
+                else "identical trials (no model)",
+                _yes(p >= 0.05 if learned else v["identical"] == n, gap),
             ])  # fmt: skip
     return out
 
@@ -333,12 +369,18 @@ def write_markdown(results: dict, errors: dict, path: Path, meta: dict) -> None:
         "Notes: encodings and kNN-DTW come from `benchmarks/encodings.py` / `knn_dtw.py` (the "
         "latter asserts identical predictions to aeon, else it fails); latency rows time the "
         "strategy step on the peg twin (`benchmarks/control_latency.py`: model forward, "
-        "strategy decision, safety checks; physics excluded) after 20 warm-up cycles; the DSNN "
+        "strategy decision, safety checks and the twin's inverse kinematics behind the "
+        "command; physics excluded) after 20 warm-up cycles, with sub-rows for the predictor "
+        "call, the step without the twin's IK (on hardware the arm's controller does it) and "
+        "the step's CPU time (on a loaded machine the wall-clock p99 is mostly other "
+        "processes' turns; the CPU-time p99 is what the code costs); the DSNN "
         "rows time `predict_step` on one image pair (up to 1000 calls or 45 s per setting, 5 warm-up). Training rows use "
         "skorch's per-epoch duration, first epoch excluded (`benchmarks/throughput.py "
         "training`). Scale-out rows (`benchmarks/scaleout.py`) time the CLI commands end to end "
         "(process start included, one thread per process) and compare the datasets / "
-        "per-trial CSVs of the two runs.",
+        "per-trial CSVs of the two runs. The ONNX-vs-torch rows (`benchmarks/onnx_vs_torch.py`) "
+        "run the same start states with each backend: contact makes the trajectories chaotic, "
+        "so equal rates are tested as no difference in a paired test, not as equality.",
         "",
     ]
     path.write_text("\n".join(lines), encoding="utf-8")

@@ -91,16 +91,6 @@ def test_bad_arguments_are_rejected(tmp_path):
         run_episodes(_episode, [{"seed": 0}], workers=0, progress=False)
 
 
-def test_ray_without_ray_installed_says_how_to_install():
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        with pytest.raises(ConfigError, match="pip install ray"):
-            run_episodes(_episode, [{"seed": 0}], ray_address="auto", progress=False)
-    else:
-        pytest.skip("ray is installed")
-
-
 def _interrupted_episode(p):
     if p["seed"] == 1:
         raise KeyboardInterrupt

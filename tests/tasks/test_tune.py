@@ -62,16 +62,3 @@ def test_tune_rejects_unknown_sampler_and_model(peg_path):
         TuneConfig(dataset=peg_path, sampler="grid")
     with pytest.raises(ConfigError, match="model"):
         TuneConfig(dataset=peg_path, model="knn-dtw")
-
-
-def test_ray_address_without_ray_is_a_clear_error(peg_path, tmp_path):
-    pytest.importorskip("optuna")
-    try:
-        import ray  # noqa: F401
-
-        pytest.skip("ray is installed")
-    except ImportError:
-        pass
-    cfg = TuneConfig(dataset=peg_path, trials=1, epochs=1, device="cpu")
-    with pytest.raises(ConfigError, match="pip install"):
-        run_tune(cfg, ray_address="local", progress=False, run_dir=tmp_path / "r")

@@ -6,7 +6,7 @@ import json
 
 import typer
 
-from assemblykit.sim.record import WORKERS_HELP, resolve_workers
+from assemblykit.sim.record import RAY_ADDRESS_HELP, WORKERS_HELP, resolve_workers
 
 app = typer.Typer(help="Closed-loop assembly trials on the digital twin.", no_args_is_help=True)
 
@@ -32,7 +32,7 @@ def peg(
     time_limit: float = typer.Option(15.0, "--time-limit", help="Seconds per trial."),
     max_force: float = typer.Option(40.0, "--max-force", help="Safety force limit [N]."),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
-    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    ray_address: str = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     no_gif: bool = typer.Option(False, "--no-gif", help="Skip the rendered example GIF."),
     predictor: str = typer.Option(
@@ -81,7 +81,7 @@ def btb(
         40.0, "--max-force", help="Force limit per push [N] (seed 000: 40 N)."
     ),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
-    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    ray_address: str = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
     out: str = typer.Option("runs", "--out"),
     predictor: str = typer.Option(
         "auto", "--predictor", help="auto (ONNX export if present) | torch | onnx."
@@ -136,7 +136,7 @@ def mpcc(
         "alignment sequences; one from `train` is fitted on single steps).",
     ),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
-    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    ray_address: str = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
@@ -197,7 +197,7 @@ def caec(
     max_force: float = typer.Option(40.0, "--max-force", help="Safety force limit [N]."),
     time_limit: float = typer.Option(20.0, "--time-limit", help="Twin seconds per trial."),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
-    ray_address: str = typer.Option(None, "--ray-address", help="Run the trials on a Ray cluster."),
+    ray_address: str = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:

@@ -6,15 +6,11 @@ from pathlib import Path
 
 import typer
 
+from assemblykit._cli_help import AUTO_WORKERS, RAY_ADDRESS_HELP, WORKERS_HELP
+
 app = typer.Typer(help="Run the digital twin's data-collection protocols.", no_args_is_help=True)
 
-# as assemblykit.sim.record.AUTO_WORKERS / WORKERS_HELP: not imported here, since that
-# loads every scene (MuJoCo) and this module is imported for `assemblykit --help`
-AUTO = "auto"
-WORKERS_HELP = (
-    "Worker processes: 'auto' (one per CPU this process may use) or N >= 1. The results "
-    "are identical for any count."
-)
+AUTO = AUTO_WORKERS
 
 
 def _workers(workers: str) -> int:
@@ -112,7 +108,7 @@ def btb(
         False, "--quick", help="Small run: 0.04 mm grid, one push per point."
     ),
     workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
-    ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
+    ray_address: str | None = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
     seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file with BtbConfig fields."),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -153,7 +149,7 @@ def peg(
         False, "--quick", help="Small run: 5 x 5 positions 10 mm apart, 2 mm/s, 500 ms hold."
     ),
     workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
-    ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
+    ray_address: str | None = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
     seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file with PegConfig fields."),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -193,7 +189,7 @@ def mpcc(
         False, "--quick", help="Small run: 4 episodes x 5 deviation pairs at 96 x 96."
     ),
     workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
-    ray_address: str | None = typer.Option(None, "--ray-address", help="Run on Ray (needs ray)."),
+    ray_address: str | None = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
     seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
     config: Path | None = typer.Option(None, "--config", help="TOML file with MpccConfig fields."),
     progress: bool = typer.Option(True, "--progress/--no-progress"),

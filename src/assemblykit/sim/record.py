@@ -39,24 +39,19 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
+from assemblykit._cli_help import AUTO_WORKERS, RAY_ADDRESS_HELP, WORKERS_HELP
 from assemblykit.errors import ConfigError, DataError
 
 __all__ = [
     "AUTO_WORKERS",
+    "RAY_ADDRESS_HELP",
     "WORKERS_HELP",
     "available_cpus",
+    "connect_ray",
     "episode_keys",
     "resolve_workers",
     "run_episodes",
 ]
-
-#: The default of every ``--workers`` option: one process per CPU this process may use.
-AUTO_WORKERS = "auto"
-#: The help text of every command's ``--workers`` option.
-WORKERS_HELP = (
-    "Worker processes: 'auto' (one per CPU this process may use) or N >= 1. The results "
-    "are identical for any count."
-)
 
 
 def available_cpus() -> int:
@@ -192,7 +187,9 @@ def run_episodes(
         and threads), through :func:`resolve_workers` (``"auto"``: one per CPU); 1 runs in
         this process. The results do not depend on it.
     ray_address : str, optional
-        Run on Ray (``"auto"``, ``"local"``, ``"ray://host:10001"``); needs ``pip install ray``.
+        Run one Ray task per episode on the cluster at this address instead (``"auto"``,
+        ``"HOST:PORT"``, ``"ray://HOST:10001"``, ``"local"``: see :func:`connect_ray`);
+        ``workers`` is then ignored. Needs ``pip install 'assemblykit[ray]'``.
     progress : bool, default True
         Show a rich progress bar.
     description : str
@@ -368,21 +365,58 @@ def _run_pool(fn, params, todo, workers, finished, advance, graceful: bool) -> N
     ex.shutdown(wait=True)
 
 
-def _run_ray(fn, params, todo, address, finished, advance) -> None:
+def connect_ray(address: str) -> Any:
+    """Import Ray and connect this process to the cluster at ``address``; the ``ray`` module.
+
+    ``address`` is handed to ``ray.init`` unchanged: ``"auto"`` joins the cluster this
+    machine belongs to (``ray start``; an error if there is none), ``"HOST:PORT"`` the
+    cluster with that head, ``"ray://HOST:10001"`` one reached through Ray Client, and
+    ``"local"`` starts a new one-machine Ray for this process (stopped when it exits). A Ray
+    this process already initialised (``ray.init`` called by the caller) is used as it is,
+    whatever ``address`` says.
+
+    Raises
+    ------
+    ConfigError
+        Ray is not installed, ``address`` is not a non-empty string, or no cluster answers
+        at ``address``.
+    """
     try:
         import ray
     except ImportError:
         raise ConfigError(
-            "--ray-address / ray_address needs Ray, which is not installed: pip install ray"
+            "--ray-address / ray_address needs Ray, which is not installed: pip install ray "
+            "(or pip install 'assemblykit[ray]')"
         ) from None
+    if not isinstance(address, str) or not address.strip():
+        raise ConfigError(
+            f"--ray-address / ray_address must be 'auto', 'local', HOST:PORT or "
+            f"ray://HOST:PORT; got {address!r}"
+        )
     if not ray.is_initialized():
-        ray.init(address=None if address == "local" else address, ignore_reinit_error=True)
+        try:
+            ray.init(address=address.strip(), ignore_reinit_error=True)
+        except (ConnectionError, TimeoutError, ValueError) as exc:
+            raise ConfigError(
+                f"--ray-address {address!r}: no Ray cluster could be reached ({exc}); start "
+                "one with `ray start --head` or pass 'local'"
+            ) from None
+    return ray
+
+
+def _run_ray(fn, params, todo, address, finished, advance) -> None:
+    """One Ray task per unit; results handed to ``finished`` in the order they finish
+    (``finished`` restores ``params`` order). On an interruption the tasks not yet done
+    are cancelled (Ray cannot tell the running ones from the queued ones), so only the
+    units already finished are kept."""
+    ray = connect_ray(address)
     remote = ray.remote(fn)
     refs = {remote.remote(params[i]): i for i in todo}
     pending = list(refs)
     try:
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
+            # a timeout, so that SIGINT/SIGTERM handlers run while every task is busy
+            done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
             for ref in done:
                 finished(refs[ref], ray.get(ref))
                 advance()

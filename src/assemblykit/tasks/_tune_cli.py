@@ -8,11 +8,7 @@ from __future__ import annotations
 
 import typer
 
-# as assemblykit.sim.record.WORKERS_HELP (not imported here: it would load the scenes)
-WORKERS_HELP = (
-    "Worker processes: 'auto' (one per CPU this process may use) or N >= 1. The results "
-    "are identical for any count."
-)
+from assemblykit._cli_help import RAY_ADDRESS_HELP, WORKERS_HELP
 
 
 def tune(
@@ -33,8 +29,7 @@ def tune(
     ray_address: str = typer.Option(
         None,
         "--ray-address",
-        help="Run the trials as Ray tasks on this cluster (auto | local | ray://HOST:10001); "
-        "same results as local.",
+        help=RAY_ADDRESS_HELP + " Same results as local.",
     ),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     resume: str = typer.Option(

@@ -175,8 +175,9 @@ def run_tune(
     cfg : TuneConfig
         The search.
     ray_address : str, optional
-        Run the trials as Ray tasks on this cluster (``"auto"``, ``"local"``,
-        ``"ray://host:10001"``); needs ``pip install ray``.
+        Run the trials as Ray tasks on this cluster (``"auto"``, ``"HOST:PORT"``,
+        ``"ray://HOST:10001"``, ``"local"``: :func:`assemblykit.sim.record.connect_ray`);
+        needs ``pip install 'assemblykit[ray]'``.
     workers : int or "auto", default "auto"
         Trial processes (:func:`assemblykit.sim.record.resolve_workers`); 1 fits in this
         process. The results do not depend on it (nor on ``ray_address``), so it is not
