@@ -31,8 +31,10 @@ def test_workspace_bound():
 
 
 def test_force_limit_checked_at_every_sample():
+    # the reactive check alone (no margin, no look-ahead): 38 N passes, 42 N stops
     robot = FakeRobot(start_mm=(5.0, 0.0, 0.0))  # on the plate, away from the hole
-    safe = SafeRobot(robot, SafetyLimits(max_force_n=40.0))
+    limits = SafetyLimits(max_force_n=40.0, force_margin_n=0.0, force_predict_samples=0)
+    safe = SafeRobot(robot, limits)
     safe.move_relative([0, 0, -1.9])  # 38 N: allowed
     safe.step(0.02)
     assert safe.peak_force == pytest.approx(38.0)
@@ -42,6 +44,36 @@ def test_force_limit_checked_at_every_sample():
     ev = safe.events[0]
     assert ev.kind == "force" and ev.value == pytest.approx(42.0) and ev.limit == 40.0
     assert robot.wrench()[2] == 0.0  # retracted off the plate
+
+
+def test_protective_force_stop_acts_before_the_limit():
+    # default limits: the stop extrapolates the last rise one sample ahead against
+    # max_force_n - 1.5 N, so a press rising 2 N per command never reaches 40 N
+    robot = FakeRobot(start_mm=(5.0, 0.0, 0.0))
+    safe = SafeRobot(robot, SafetyLimits(max_force_n=40.0))
+    with pytest.raises(SafetyError, match="protective stop"):
+        for _ in range(30):
+            safe.move_relative([0, 0, -0.1])  # +2 N
+            safe.step(0.01)
+    ev = safe.events[0]
+    assert ev.kind == "force" and ev.limit == pytest.approx(38.5)
+    assert 36.0 <= ev.value <= 38.5  # rising 2 N a command: the next would pass 38.5 N
+    assert safe.peak_force <= 40.0  # the true limit was never passed
+    # a slow press to 37 N (0.5 N per sample) and a steady 37 N do not stop
+    robot = FakeRobot(start_mm=(5.0, 0.0, 0.0))
+    safe = SafeRobot(robot, SafetyLimits(max_force_n=40.0))
+    for _ in range(74):
+        safe.move_relative([0, 0, -0.025])
+        safe.step(0.002)
+    safe.step(0.1)
+    assert not safe.stopped and safe.peak_force == pytest.approx(37.0)
+
+
+def test_force_prediction_limits_are_validated():
+    with pytest.raises(ConfigError, match="force_predict_samples"):
+        SafetyLimits(force_predict_samples=-1)
+    with pytest.raises(ConfigError, match="force_margin_n"):
+        SafetyLimits(force_margin_n=40.0)
 
 
 def test_nan_command_and_nan_reading_stop():

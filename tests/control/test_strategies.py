@@ -57,8 +57,9 @@ def test_a_strategy_that_would_exceed_40n_is_stopped():
     robot = FakeRobot(start_mm=(5.0, 0.0, 0.5))
     res = run_strategy(robot, _Presser(), limits=SafetyLimits(max_force_n=40.0), time_limit_s=5)
     assert res.status == "safety" and res.safety_counts["force"] == 1
-    # stopped at the first sample above 40 N: one 0.2 mm step (4 N) beyond it at most
-    assert 40.0 < res.peak_force <= 44.0
+    # the protective stop fires before the limit: at 36-38 N the next 0.2 mm step (4 N)
+    # would pass 39 N, so the true force never exceeds 40 N
+    assert 36.0 <= res.peak_force <= 40.0
 
 
 def test_classifier_directions_point_against_the_error():

@@ -317,6 +317,13 @@ class CaecTwinRobot(TwinSensors):
         for _ in range(max(1, int(round(float(seconds) * self.sample_rate)))):
             self._tick()
 
+    def protective_stop(self) -> None:
+        """Protective stop (called by the safety layer): the motion still in flight is
+        dropped and the arm holds its commanded pose, so the retraction that follows starts
+        here instead of first finishing the interrupted move toward the contact."""
+        self._rate = np.zeros(6)
+        self._left = 0
+
     def move_pose_relative(self, delta6: Any) -> None:
         """Shift the commanded tool pose by ``(dx, dy, dz [mm], drx, dry, drz [rad])`` (the
         rotation in the tool frame) over the next control cycle."""

@@ -58,6 +58,7 @@ import numpy as np
 from assemblykit.control._caec_robot import CYCLE_S, PoseSafeRobot, PoseSafetyLimits
 from assemblykit.control._loop import observe
 from assemblykit.control._mpcc_strategy import buckling_points
+from assemblykit.control._press import ForceLimitedPress
 from assemblykit.control.strategies import Action
 from assemblykit.errors import ConfigError, SafetyError
 from assemblykit.registry import STRATEGIES
@@ -284,8 +285,20 @@ class CaecAssembly:
         self._z0: float | None = None  # servo end height (believed frame)
         self._centre: np.ndarray | None = None
         self._pending = np.zeros(6)
-        self._best_z = math.inf
-        self._stall = 0
+        # the catch moves at most what the pose limits allow per cycle
+        catch = min(
+            self.servo_params["max_step_mm"], self.servo_params["max_speed_mm_s"] * self.cycle_s
+        )
+        self._presser = ForceLimitedPress(
+            speed_mm_s=self.press_speed_mm_s, block_force_n=self.block_force_n,
+            stall_s=self.stall_s, cycle_s=self.cycle_s, backoff_mm_per_n=0.01,
+            max_catch_mm=catch,
+        )  # fmt: skip
+        self._lifter = ForceLimitedPress(
+            speed_mm_s=self.lift_speed_mm_s, block_force_n=self.block_force_n,
+            stall_s=self.stall_s, cycle_s=self.cycle_s, backoff_mm_per_n=0.01,
+            max_catch_mm=catch, direction=1,
+        )  # fmt: skip
 
     @property
     def wants_observation(self) -> bool:
@@ -377,27 +390,22 @@ class CaecAssembly:
                 return CaecAction(np.array([0.0, 0.0, dz]), phase="press")
             self.stage = "press"
             self.attempts += 1
-            self._best_z, self._stall = z, 0
+            self._presser.start(z)
         if self.stage == "press":
             if z <= self._z0 - self.mate_drop_mm:
                 self.mated = self.succeeded = True
                 return self._finish(True)
-            if z < self._best_z - 0.05:
-                self._best_z, self._stall = z, 0
-            else:
-                self._stall += 1
-            if self._stall * c >= self.stall_s and fz >= 0.5 * self.block_force_n:
-                if self.attempts >= self.max_attempts:
-                    return self._finish(False, "blocked")
-                self.stage = "lift"
-            elif fz < self.block_force_n:
-                return CaecAction(np.array([0.0, 0.0, -self.press_speed_mm_s * c]), phase="press")
-            else:  # force-limited: back off in proportion to the excess
-                dz = min(self.press_speed_mm_s * c, 0.01 * (fz - self.block_force_n))
+            dz = self._presser.step(z, cz, fz)  # force-limited, with the slip catch
+            if dz is not None:
                 return CaecAction(np.array([0.0, 0.0, dz]), phase="press")
+            if self.attempts >= self.max_attempts:
+                return self._finish(False, "blocked")
+            self.stage = "lift"
+            self._lifter.start(z)
         if self.stage == "lift":
-            if cz < self._z0 - 1e-9:
-                dz = min(self.lift_speed_mm_s * c, self._z0 - cz)
+            if cz < self._z0 - 1e-9:  # force-limited and slip-caught (a stuck pin pulls)
+                dz = self._lifter.step(z, cz, -fz)
+                dz = min(dz, self._z0 - cz) if dz > 0 else dz
                 return CaecAction(np.array([0.0, 0.0, dz]), phase="press")
             if z < self._z0 - self.approach_mm / 2:  # the pins must be out first
                 return CaecAction(np.zeros(3), phase="press")

@@ -249,6 +249,17 @@ class MpccTwinRobot(TwinSensors):
         self._rate = (remaining + d) / self._motion_ticks
         self._left = self._motion_ticks
 
+    def protective_stop(self) -> None:
+        """Protective stop (called by the safety layer): the motion still in flight is
+        dropped and the impedance target is moved to the measured TCP position (the arm
+        holds where it is, without a press's spring preload); the retraction starts
+        there."""
+        here = self.scene.tcp_position()
+        self.scene.command_tcp(here)
+        self._goal = here.copy()
+        self._rate = np.zeros(3)
+        self._left = 0
+
     def turn_ring(self, angle_rad: float) -> None:
         """Target angle of the coupling ring's servo [rad] (the fastening turn)."""
         a = float(angle_rad)

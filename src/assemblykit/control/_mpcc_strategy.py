@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from assemblykit.control._loop import observe
+from assemblykit.control._press import ForceLimitedPress
 from assemblykit.control.safety import SafeRobot, SafetyLimits
 from assemblykit.control.strategies import Action
 from assemblykit.errors import ConfigError, SafetyError
@@ -138,6 +139,9 @@ class MpccAssembly:
     stall_s : float, default 0.6
         No depth gained for this long at ``Fz >= block_force_n / 2`` = blocked (a miss on
         the female's face, or pins stuck in the holes).
+    slip_factor, max_catch_mm : float, default 1.5, 1.5
+        The press's slip catch (:mod:`assemblykit.control._press`): a descent faster than
+        ``slip_factor`` x the press speed re-anchors the command at the measured pose.
     mate_depth_mm : float, default 9.5
         Insertion depth that counts as mated (the pins are 10 mm; at 10 mm the female
         face meets the male's insulator).
@@ -172,6 +176,8 @@ class MpccAssembly:
         slow_height_mm: float = 0.5,
         block_force_n: float = 8.0,
         stall_s: float = 0.6,
+        slip_factor: float = 1.5,
+        max_catch_mm: float = 1.5,
         mate_depth_mm: float = 9.5,
         lift_height_mm: float = 1.5,
         spiral_step_mm: float = 0.1,
@@ -187,6 +193,7 @@ class MpccAssembly:
             move_speed_mm_s=move_speed_mm_s, settle_s=settle_s,
             approach_speed_mm_s=approach_speed_mm_s, press_speed_mm_s=press_speed_mm_s,
             slow_height_mm=slow_height_mm, block_force_n=block_force_n, stall_s=stall_s,
+            slip_factor=slip_factor, max_catch_mm=max_catch_mm,
             mate_depth_mm=mate_depth_mm, lift_height_mm=lift_height_mm,
             spiral_step_mm=spiral_step_mm, ring_angle_deg=ring_angle_deg,
             ring_speed_deg_s=ring_speed_deg_s, ring_tolerance_deg=ring_tolerance_deg,
@@ -214,6 +221,8 @@ class MpccAssembly:
         self.slow_height_mm = float(slow_height_mm)
         self.block_force_n = float(block_force_n)
         self.stall_s = float(stall_s)
+        self.slip_factor = float(slip_factor)
+        self.max_catch_mm = float(max_catch_mm)
         self.mate_depth_mm = float(mate_depth_mm)
         self.lift_height_mm = float(lift_height_mm)
         self.spiral_step_mm = float(spiral_step_mm)
@@ -242,8 +251,16 @@ class MpccAssembly:
         self._pending = np.zeros(3)
         self._wait = 0
         self._ring = 0.0
-        self._best_z = math.inf
-        self._stall = 0
+        self._presser = ForceLimitedPress(
+            speed_mm_s=self.press_speed_mm_s, block_force_n=self.block_force_n,
+            stall_s=self.stall_s, cycle_s=self.cycle_s, backoff_mm_per_n=1.0 / 16.0,
+            slip_factor=self.slip_factor, max_catch_mm=self.max_catch_mm,
+        )  # fmt: skip
+        self._lifter = ForceLimitedPress(
+            speed_mm_s=self.press_speed_mm_s, block_force_n=self.block_force_n,
+            stall_s=self.stall_s, cycle_s=self.cycle_s, backoff_mm_per_n=1.0 / 16.0,
+            slip_factor=self.slip_factor, max_catch_mm=self.max_catch_mm, direction=1,
+        )  # fmt: skip
 
     @property
     def wants_images(self) -> bool:
@@ -343,36 +360,31 @@ class MpccAssembly:
                 return MpccAction(np.zeros(3), phase="buckle")
             self.stage = "press"
             self.attempts += 1
-            self._best_z, self._stall = z, 0
+            self._presser.start(z)
         if self.stage == "press":
             if z <= -self.mate_depth_mm:
                 self.mated, self.phase = True, "fasten"
                 return None
-            # force-limited press: descend while Fz < block_force_n, back off above it;
-            # stalled (no depth gained for stall_s) = blocked, a miss on the female's face or
-            # pins stuck in the holes
-            if z < self._best_z - 0.05:
-                self._best_z, self._stall = z, 0
-            else:
-                self._stall += 1
-            if self._stall * c >= self.stall_s and fz >= 0.5 * self.block_force_n:
+            # force-limited press with the slip catch (control._press); blocked = a miss on
+            # the female's face or pins stuck in the holes
+            dz = self._presser.step(z, cz, fz)
+            if dz is None:
                 if self.attempts >= self.max_attempts:
                     return self._finish(False, "blocked")
                 target = self.centre + self.points[self.attempts]
                 xy = np.asarray(obs.get("target", obs["pose"])[:2], dtype=float)
                 self._pending = np.array([*(target - xy), 0.0])
                 self.stage = "lift"
+                self._lifter.start(z)
             else:
-                if fz < self.block_force_n:
-                    dz = -self.press_speed_mm_s * c
-                else:
-                    dz = min(self.press_speed_mm_s * c, 0.25 * (fz - self.block_force_n) / 4.0)
                 return MpccAction(np.array([0.0, 0.0, dz]), phase="buckle")
         if self.stage == "lift":
+            if z < 0.0:  # pins still in the holes (a stuck pin pulls): force-limited, slow
+                dz = self._lifter.step(z, cz, -fz)
+                dz = min(dz, max(0.0, self.lift_height_mm - cz)) if dz > 0 else dz
+                return MpccAction(np.array([0.0, 0.0, dz]), phase="buckle")
             if cz < self.lift_height_mm - 1e-9:
-                # slowly while the pins may still be in the holes (a stuck pin pulls)
-                v = self.press_speed_mm_s if z < 0.0 else self.move_speed_mm_s
-                dz = min(v * c, self.lift_height_mm - cz)
+                dz = min(self.move_speed_mm_s * c, self.lift_height_mm - cz)
                 return MpccAction(np.array([0.0, 0.0, dz]), phase="buckle")
             if z < self.lift_height_mm / 2:  # the pins must be out before the shift
                 return MpccAction(np.zeros(3), phase="buckle")

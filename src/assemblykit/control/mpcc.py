@@ -193,6 +193,14 @@ class MpccTrialConfig(Config):
     depend on friction, the mating does).
     Strategy settings are :class:`MpccAssembly`'s; force and step limits go to
     :class:`~assemblykit.control.safety.SafetyLimits`.
+
+    The press defaults are the strategy's, 1 mm/s held under 8 N: at 2 mm/s and 10 N the
+    twin's stick-slip presses gave single-sample impacts above the 40 N limit (1 of 60
+    presses from aligned starts with the slip catch, 3 of 40 without; 19 of the 200 trials
+    of each learned row in issue 6 ended in such a force stop), at 1 mm/s / 8 N none of 60
+    passed 30 N. The slower press needs more time per buckling attempt: ``time_limit_s``
+    is 60 s so that ``max_attempts``, not the clock, ends a search (at 40 s, 6 of 60 trials
+    ran out of time after 4-8 attempts).
     """
 
     config_type: ClassVar[str] = "mpcc-trials"
@@ -201,15 +209,15 @@ class MpccTrialConfig(Config):
     trials: int = 200
     seed: int = 0
     calibration_only: bool = True
-    time_limit_s: float = 40.0
+    time_limit_s: float = 60.0
     max_force_n: float = 40.0
     max_step_mm: float = 2.0
     max_attempts: int = 10
     tolerance_mm: float = 0.8
     max_iterations: int = 7
     carry_state: bool = False
-    block_force_n: float = 10.0
-    press_speed_mm_s: float = 2.0
+    block_force_n: float = 8.0
+    press_speed_mm_s: float = 1.0
     ring_angle_deg: float = 90.0
     scene: dict[str, Any] = dataclasses.field(default_factory=dict)
     workers: int = 1

@@ -5,7 +5,15 @@ command and at every sensor sample while the robot runs:
 
 - **force**: ``|F|`` of the tared wrench above ``max_force_n`` (default 40 N: the rated
   insertion force of the seed-000 BtB connector, §4.6.2, and the limit the brief sets for
-  the peg); checked at every sample, not only once per control cycle;
+  the peg); checked at every sample, not only once per control cycle. The stop is
+  *protective*: it fires when the force, extrapolated ``force_predict_samples`` samples
+  ahead at its last rise, would pass ``max_force_n - force_margin_n``. A stop at the limit
+  itself comes one sample too late by construction (the force is already above it when it
+  is read); under 100 ms actuator lag the peg's contact force sat at 38.5-38.7 N for
+  tens of samples and then jumped to 40.6-41.1 N within one 2 ms sample, passing the true
+  limit before a stop at 40 N could act. The default 1.5 N margin stops such a press
+  first; a jump larger than the margin from just under it still passes (measured in
+  ``assemblykit faults``);
 - **step size**: a commanded relative move longer than ``max_step_mm`` in one cycle;
 - **workspace**: a commanded target outside ``workspace_mm`` (task frame);
 - **watchdog**: sensor data older than ``max_sensor_age_s`` (``time() - sensor_time()``);
@@ -36,6 +44,10 @@ from assemblykit.errors import ConfigError, SafetyError
 
 __all__ = ["SafeRobot", "SafetyEvent", "SafetyLimits", "SAFETY_KINDS"]
 
+# The F/T look-ahead measures a rise against the largest of this many previous samples, so
+# a one- or two-sample dip (contact chatter: 32 -> 5 -> 32.6 N on the peg twin) is no rise
+_RISE_WINDOW = 3
+
 SAFETY_KINDS = ("force", "step", "workspace", "stale_sensor", "non_finite", "sensor_mismatch")
 
 
@@ -63,6 +75,11 @@ class SafetyLimits:
         The independent channel stops this far below ``max_force_n`` (a protective stop:
         the force still rises for the sample it takes to react, and a stop at the limit
         would already be past it).
+    force_margin_n, force_predict_samples : float, int, default 1.5, 1
+        The F/T channel's protective stop: at ``|F| + force_predict_samples * rise >
+        max_force_n - force_margin_n``, ``rise`` the increase of ``|F|`` over the largest
+        of the previous three samples (0 when not rising; a one-sample dip of contact
+        chatter is not a rise). ``force_predict_samples=0`` checks ``|F|`` alone.
     """
 
     max_force_n: float = 40.0
@@ -74,11 +91,16 @@ class SafetyLimits:
     max_force_mismatch_n: float = 5.0
     mismatch_samples: int = 10
     monitor_margin_n: float = 1.0
+    force_margin_n: float = 1.5
+    force_predict_samples: int = 1
 
     def __post_init__(self) -> None:
         m = self.mismatch_samples
         if isinstance(m, bool) or not isinstance(m, int) or m < 1:
             raise ConfigError(f"SafetyLimits.mismatch_samples must be an int >= 1, got {m!r}")
+        k = self.force_predict_samples
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ConfigError(f"SafetyLimits.force_predict_samples must be an int >= 0, got {k!r}")
         for name in ("max_force_n", "max_step_mm", "max_sensor_age_s", "retract_speed_mm_s",
                      "max_force_mismatch_n"):  # fmt: skip
             v = getattr(self, name)
@@ -94,6 +116,10 @@ class SafetyLimits:
         if isinstance(mm, bool) or not isinstance(mm, (int, float)) or not 0 <= mm < self.max_force_n:  # fmt: skip
             raise ConfigError(f"SafetyLimits.monitor_margin_n must be in [0, max_force_n), got {mm!r}")  # fmt: skip
         self.monitor_margin_n = float(mm)
+        fm = self.force_margin_n
+        if isinstance(fm, bool) or not isinstance(fm, (int, float)) or not 0 <= fm < self.max_force_n:  # fmt: skip
+            raise ConfigError(f"SafetyLimits.force_margin_n must be in [0, max_force_n), got {fm!r}")  # fmt: skip
+        self.force_margin_n = float(fm)
         if not isinstance(self.retract_mm, (int, float)) or not self.retract_mm >= 0:
             raise ConfigError(f"SafetyLimits.retract_mm must be >= 0, got {self.retract_mm!r}")
         try:
@@ -132,6 +158,7 @@ class _Stats:
     peak_force: float = 0.0
     commands: int = 0
     mismatch: int = 0
+    recent: list[float] = field(default_factory=list)  # |F| of the last samples
     events: list[SafetyEvent] = field(default_factory=list)
 
 
@@ -259,10 +286,22 @@ class SafeRobot:
             )
         f = float(np.linalg.norm(w[:3]))
         self._stats.peak_force = max(self._stats.peak_force, f)
+        recent = self._stats.recent
+        rise = max(0.0, f - max(recent)) if recent else 0.0
+        recent.append(f)
+        del recent[:-_RISE_WINDOW]
         if f > lim.max_force_n:
             self._violate(
                 "force", f, lim.max_force_n,
                 f"contact force {f:.1f} N exceeds max_force_n={lim.max_force_n} N",
+            )  # fmt: skip
+        stop_at = lim.max_force_n - lim.force_margin_n
+        if f + lim.force_predict_samples * rise > stop_at:
+            self._violate(
+                "force", f, stop_at,
+                f"protective stop: contact force {f:.1f} N, rising {rise:.1f} N in a sample, "
+                f"would pass {stop_at:g} N (max_force_n={lim.max_force_n} N less the "
+                f"{lim.force_margin_n:g} N margin) within {lim.force_predict_samples} sample(s)",
             )  # fmt: skip
         monitor = getattr(self.robot, "force_monitor", None)
         if monitor is not None:

@@ -214,6 +214,20 @@ class PegTwinRobot:
         if abs(delta[0]) + abs(delta[1]) > 0:
             self._set_posture(self._goal)
 
+    def protective_stop(self) -> None:
+        """Protective stop (called by the safety layer): the motion still in flight is
+        dropped and the impedance target moves to where the TCP is (the Cartesian
+        actuators' measured displacement), so the arm holds there without a press's spring
+        preload and the retraction starts from it. Holding the command instead left the
+        peg pressing 38-39 N after a stop under actuator lag, and contact chatter during the
+        retraction then pushed it past 40 N."""
+        self._mj.mj_forward(self.model, self.data)
+        self._cmd[:3] = self.data.actuator_length[self._cart][:3]
+        self.data.ctrl[self._cart] = self._cmd
+        self._goal = self._cmd[:3].copy()
+        self._rate = np.zeros(3)
+        self._left = 0
+
     def _set_posture(self, goal: np.ndarray) -> None:
         """Elbow (null-space) servo targets: the collection's IK posture for ``goal``.
 
