@@ -119,6 +119,19 @@ def test_actuator_lag_delays_commands_and_a_protective_stop_drops_them():
     assert inner.cmd[2] == pytest.approx(1.5)
 
 
+def test_a_protective_stop_reaches_the_twin_at_once_under_lag():
+    inner = FakeRobot(start_mm=(0.0, 3.0, 2.0))
+    calls = []
+    inner.protective_stop = lambda: calls.append(inner.time())
+    faulty = FaultyRobot(inner, make_fault("actuator-lag", 1.0, 0))
+    faulty.step(0.01)
+    faulty.move_relative([0.0, 0.0, -1.0])
+    faulty.protective_stop()
+    assert calls == [pytest.approx(0.01)]  # the twin's drives stop now, not 100 ms later
+    faulty.step(0.2)
+    assert inner.cmd[2] == 2.0 and calls == [pytest.approx(0.01)]
+
+
 def test_a_nan_model_ends_in_a_safe_stop_without_violations():
     inner = FakeRobot(start_mm=(5.0, 5.0, 1.0))
     fault = make_fault("nan-model", 1.0, 0)
@@ -392,3 +405,57 @@ def test_a_nan_classifier_ends_in_a_safe_stop(strategy):
     res = run_strategy(FaultyRobot(inner, fault), cls(pred), time_limit_s=3.0)
     assert res.status == "safety"
     assert res.safety_counts["non_finite"] >= 1
+
+
+# ---- interrupted faults runs (the pattern of tests/test_resume.py) ---------------------------
+
+_FAULTS_RUN = {"faults": ["spike"], "levels": (0.0, 1.0), "trials": 2, "error_mm": 0.5, "time_limit_s": 1.5}  # fmt: skip
+
+
+def _faults_args(out) -> list[str]:
+    return ["faults", "--strategy", "straight-descent", "--fault", "spike", "--levels", "0,1",
+            "--trials", "2", "--error-mm", "0.5", "--time-limit", "1.5", "--workers", "1",
+            "--out", str(out), "--json"]  # fmt: skip
+
+
+def _same_results(doc) -> dict:
+    """The summary without what differs between runs of the same trials (paths, wall time)."""
+    return {k: v for k, v in doc.items() if k not in ("wall_seconds", "run_dir", "figure")}
+
+
+def test_faults_sigterm_keeps_finished_trials_and_rerun_gives_identical_results(tmp_path):
+    import csv
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from assemblykit.cli import app
+    from assemblykit.control.faults import run_faults
+
+    ref = run_faults("straight-descent", **_FAULTS_RUN, out=str(tmp_path / "ref"), progress=False)
+    out = tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("AK_TEST_")}
+    env.update(AK_TEST_STOP_AFTER="1", OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore")
+    cmd = [sys.executable, "-c", "from assemblykit.cli import app; app()", *_faults_args(out)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 128 + signal.SIGTERM, res.stderr
+    assert "interrupted (SIGTERM): 1 of 4 trials done; rerun the same command to resume" in res.stderr  # fmt: skip
+    assert "Traceback" not in res.stderr
+    (run,) = (out / "faults-straight-descent").iterdir()
+    assert not (run / "metrics.json").exists()  # no half-written outputs
+    lines = (run / "journal.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and '"unit":"none@0.0#000000"' in lines[1]
+
+    again = CliRunner().invoke(app, _faults_args(out))
+    assert again.exit_code == 0, again.output
+    assert "1 of 4 trials done before" in again.stderr
+    doc = json.loads(again.stdout)
+    assert doc["run_dir"] == str(run)  # the interrupted run, resumed, not a new one
+    assert _same_results(doc) == _same_results(json.loads(json.dumps(ref)))
+    with open(run / "results.csv") as a, open(Path(ref["run_dir"]) / "results.csv") as b:
+        assert list(csv.DictReader(a)) == list(csv.DictReader(b))
+    # the journal is complete: the same command now starts a new run
+    assert lines[0] == (run / "journal.jsonl").read_text().splitlines()[0]
+    assert (run / "journal.jsonl").read_text().rstrip().endswith('{"complete":true}')

@@ -247,9 +247,17 @@ def test_corrupted_hdf5_loads_or_is_refused(flips, tmp_path):
         assert out.X.shape == (6, 2, 16)
 
 
-def test_hdf5_with_damaged_symbol_table_is_refused(h5_bytes, tmp_path):
-    raw = bytearray(h5_bytes)
-    raw[raw.find(b"TREE") + 33] ^= 1  # root group's B-tree child pointer (found by the fuzzer)
+def test_hdf5_with_damaged_symbol_table_is_refused(tmp_path, monkeypatch):
+    """A file of the HDF5 1.8 layout (assemblykit wrote that before it wrote 1.10's
+    checksummed one): its root group's B-tree child pointer damaged (found by the fuzzer)."""
+    from assemblykit.data import _store
+
+    monkeypatch.setattr(_store, "_LIBVER", ("earliest", "latest"))
+    rng = np.random.default_rng(0)
+    old = Dataset(X=rng.standard_normal((6, 2, 16)).astype(np.float32), y=np.arange(6) % 2)
+    raw = bytearray(old.save(tmp_path / "old.h5").read_bytes())
+    assert raw.find(b"TREE") > 0
+    raw[raw.find(b"TREE") + 33] ^= 1
     path = tmp_path / "btree.h5"
     path.write_bytes(bytes(raw))
     assert isinstance(check_reader(Dataset.load, path), FormatError)
@@ -274,6 +282,169 @@ def test_hdf5_that_is_not_a_dataset_is_refused(tmp_path):
     with h5py.File(path, "w") as f:
         f["data"] = np.zeros(3)
     assert isinstance(check_reader(Dataset.load, path), FormatError)
+
+
+# ---- images in HDF5 datasets (mpcc / caec data: images (n, C, H, W) + meta["image_layout"]) ---
+
+
+def test_image_corpus_replays():
+    """Each kept malformed image file ends in one FormatError that names the file and says
+    what is wrong (EXPECTED in make_image_corpus.py); the valid one loads as written."""
+    from make_image_corpus import EXPECTED, LAYOUT
+
+    files = corpus("images")
+    assert {f.stem for f in files} == set(EXPECTED)
+    for f in files:
+        out = check_reader(Dataset.load, f)
+        if EXPECTED[f.stem] is None:
+            assert isinstance(out, Dataset), f"{f.name}: {out}"
+            assert out.images.dtype == np.uint8 and out.images.shape == (3, 6, 4, 4)
+            assert out.meta["image_layout"] == LAYOUT
+            np.testing.assert_array_equal(out.images.ravel(), np.arange(288) % 256)
+        else:
+            assert isinstance(out, FormatError), f"{f.name} loaded"
+            assert EXPECTED[f.stem] in str(out), f"{f.name}: {out}"
+
+
+@functools.cache
+def _image_seed() -> bytes:
+    rng = np.random.default_rng(3)
+    ds = Dataset(
+        X=np.zeros((5, 1, 1), np.float32),
+        targets=rng.random((5, 2)).astype(np.float32),
+        images=rng.integers(0, 256, (5, 6, 8, 8), dtype=np.uint8),
+        groups=np.array([0, 0, 1, 1, 2]),
+        meta={"image_layout": [f"c{i}" for i in range(6)]},
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "seed.h5"
+        ds.save(path)
+        return path.read_bytes()
+
+
+@FUZZ
+@given(frac=st.floats(0.0, 0.999))
+def test_truncated_image_dataset_is_refused(frac, tmp_path):
+    raw = _image_seed()
+    path = _case_dir(tmp_path) / "images.h5"
+    path.write_bytes(raw[: int(len(raw) * frac)])
+    assert isinstance(check_reader(Dataset.load, path), FormatError)
+
+
+@FUZZ
+@given(flips=st.lists(st.tuples(st.floats(0, 0.999), st.integers(1, 255)), min_size=1, max_size=4))
+def test_corrupted_image_dataset_loads_whole_or_is_refused(flips, tmp_path):
+    raw = bytearray(_image_seed())
+    for where, mask in flips:
+        raw[int(where * len(raw))] ^= mask
+    path = _case_dir(tmp_path) / "images.h5"
+    path.write_bytes(bytes(raw))
+    out = check_reader(Dataset.load, path)
+    if isinstance(out, Dataset):
+        assert out.images.shape == (5, 6, 8, 8) and out.images.dtype == np.uint8
+        assert len(out.meta.get("image_layout", "c0 c1 c2 c3 c4 c5".split())) == 6
+
+
+IMAGE_DTYPES = ["uint8", "int16", "int64", "uint16", "float16", "float32", "float64", "bool", "complex64"]  # fmt: skip
+
+
+@st.composite
+def image_fields(draw):
+    """An images array that may be wrong in every way a recorder or a foreign file can get
+    it wrong: dtype, rank, a zero-size axis, sample count, channels vs layout, poison values."""
+    n = draw(st.integers(0, 4))
+    rank = draw(st.sampled_from([4, 4, 4, 1, 2, 3, 5]))
+    shape = [draw(st.integers(0 if rank != 4 or draw(st.booleans()) else 1, 3)) for _ in range(rank - 1)]  # fmt: skip
+    rows = draw(st.sampled_from([n, n, n, max(n - 1, 0), n + 1]))
+    dtype = draw(st.sampled_from(IMAGE_DTYPES))
+    values = np.asarray(
+        draw(st.lists(st.sampled_from([0, 1, 200, 255, -3, 7e4, 1e30]), min_size=1, max_size=4)),
+        dtype=float,
+    )
+    with np.errstate(all="ignore"):
+        im = np.resize(values, (rows, *shape)).astype(dtype)
+    if im.size and dtype.startswith("float") and draw(st.booleans()):
+        im.flat[draw(st.integers(0, im.size - 1))] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))  # fmt: skip
+    c = shape[0] if rank >= 2 else 1
+    layout = [f"ch{i}" for i in range(draw(st.sampled_from([c, c, c + 1, max(c - 1, 0)])))]
+    return n, im, layout
+
+
+@FUZZ
+@given(case=image_fields(), header_shapes=st.booleans())
+def test_malformed_images_in_a_dataset_give_clean_images_or_one_clear_error(case, header_shapes, tmp_path):  # fmt: skip
+    """The file is whole and its header agrees with it (or says nothing about shapes): the
+    images field itself is what is wrong. Loading gives images a model can take (uint8 or
+    finite float32, (n, C, H, W), C named by the layout) or a FormatError naming the file."""
+    import h5py
+
+    from assemblykit.data._store import FORMAT
+
+    n, im, layout = case
+    header = {
+        "class_names": [], "target_names": [], "target_units": [], "channel_names": ["none"],
+        "channel_units": [""], "sample_rate": None, "meta": {"image_layout": layout},
+        "nan_policy": "raise", "fields": ["X", "images"],
+    }  # fmt: skip
+    if header_shapes:
+        header["shapes"] = {"X": [1, 1], "images": list(im.shape[1:])}
+    path = _case_dir(tmp_path) / "images.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs.update(format=FORMAT, version=1, header=json.dumps(header))
+        f["X"] = np.zeros((n, 1, 1), np.float32)
+        f.create_dataset("images", data=im, chunks=_chunks(im))
+    out = check_reader(Dataset.load, path)
+    if isinstance(out, Dataset):
+        got = out.images
+        assert got.ndim == 4 and got.shape[0] == n and min(got.shape[1:]) >= 1
+        assert got.dtype in (np.uint8, np.float32) and np.isfinite(got).all()
+        assert len(out.meta["image_layout"]) == got.shape[1]
+        np.testing.assert_array_equal(got, im.astype(got.dtype))  # values kept, not clipped
+    else:
+        assert isinstance(out, FormatError)
+
+
+def _chunks(im: np.ndarray) -> tuple[int, ...] | None:
+    """Chunked for an even sample count, contiguous otherwise: both layouts get fuzzed."""
+    return im.shape if im.size and len(im) % 2 == 0 else None
+
+
+def test_unfinished_image_recording_with_a_bad_segment_is_refused(tmp_path):
+    """A ``.partial`` folder (DatasetWriter) whose segment lost or changed its images."""
+    import h5py
+
+    from assemblykit.data import DatasetWriter
+    from assemblykit.data._store import load_dataset
+
+    rng = np.random.default_rng(0)
+
+    def batch(k):
+        return Dataset(
+            X=np.zeros((2, 1, 1), np.float32),
+            images=rng.integers(0, 256, (2, 6, 4, 4), dtype=np.uint8),
+            meta={"image_layout": [f"c{i}" for i in range(6)]},
+        )
+
+    text = np.array([b"\xff"] * 2, dtype=h5py.string_dtype("ascii"))
+    cases = {  # the segment's new images field, and what the reader must say
+        "shape": (np.zeros((2, 5, 4, 4), np.uint8), "header says [6, 4, 4]"),
+        "rows": (np.zeros((1, 6, 4, 4), np.uint8), "differ in samples"),
+        "nan": (np.full((2, 6, 4, 4), np.nan), "NaN or inf"),
+        "text": (text, "header says"),
+    }
+    for name, (images, message) in cases.items():
+        out = tmp_path / name / "mpcc.h5"
+        w = DatasetWriter(out, batch(0))
+        for k in range(3):
+            w.append(batch(k), key=f"ep{k}")
+        w.close(finalize=False)
+        folder = out.with_name(out.name + ".partial")
+        assert len(load_dataset(folder)) == 6
+        with h5py.File(folder / "000001.h5", "r+") as f:
+            del f["images"]
+            f["images"] = images
+        err = check_reader(Dataset.load, folder)
+        assert isinstance(err, FormatError) and message in str(err), (name, err)
 
 
 # ---- TOML configs and from_dict ------------------------------------------------------------

@@ -31,14 +31,24 @@ def faults(
         None, "--error-mm", help="Peg start errors uniform in ±this [mm] (default 20)."
     ),
     time_limit: float = typer.Option(
-        None, "--time-limit", help="Seconds per trial (default 15 peg, 40 mpcc)."
+        None, "--time-limit", help="Seconds per trial (default 15 peg, 60 mpcc)."
     ),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    resume: str = typer.Option(
+        None,
+        "--resume",
+        metavar="RUN_DIR",
+        help="Resume this interrupted run (same options). Without it the newest unfinished "
+        "run of the same options under --out is resumed; finished trials are kept.",
+    ),
 ) -> None:
     """Inject faults (sensor dropout, stuck, spikes, drift, camera, calibration, lag, bad model)
-    and report per fault and level: trials, success rate, true-limit violations, safe stops."""
+    and report per fault and level: trials, success rate, true-limit violations, safe stops.
+
+    SIGINT/SIGTERM stops after the running trials and keeps every finished one (exit code
+    130/143); rerunning the same command resumes and ends with the same results."""
     from assemblykit.control.faults import FAULTS, run_faults
     from assemblykit.errors import AssemblyKitError
     from assemblykit.sim.record import resolve_workers
@@ -52,7 +62,7 @@ def faults(
         doc = run_faults(
             strategy, model=model or "", faults=list(fault) if fault else None, levels=lv,
             trials=trials, seed=seed, error_mm=error_mm, time_limit_s=time_limit,
-            workers=workers, out=out, progress=not json_out,
+            workers=workers, out=out, progress=not json_out, run_dir=resume,
         )  # fmt: skip
     except (AssemblyKitError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)

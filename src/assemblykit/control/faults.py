@@ -559,6 +559,9 @@ class FaultyRobot:
         controller's own path, not the lagging command stream)."""
         self._queue.clear()
         self._stopped = True
+        stop = getattr(self.robot, "protective_stop", None)
+        if stop is not None:  # and the twin drops the motion it is still interpolating
+            stop()
 
     def move_relative(self, delta_mm: Any) -> None:
         delta = np.asarray(delta_mm, dtype=float).reshape(-1)[:3].copy()
@@ -867,13 +870,15 @@ def run_faults(
     The no-fault condition (level 0) is run once and shared by every fault's curve. Peg
     starts are uniform in ``±error_mm`` (default 20 mm as ``assemble peg``); MPCC starts are
     seed 003's calibration errors. Returns (and writes as metrics.json) the summary.
+
+    Every finished trial is kept in ``RUN_DIR/journal.jsonl`` (:mod:`assemblykit._resume`):
+    SIGINT/SIGTERM stops after the running trials (exit 130/143), and rerunning the same
+    call (``run_dir`` the interrupted run's, or by default the newest unfinished run of the
+    same trials under ``out``) runs only the missing trials and ends with the same results.
     """
-    import time as _time
     from pathlib import Path
 
-    from assemblykit._io import json_safe, write_csv, write_json
     from assemblykit.control.safety import SafetyLimits
-    from assemblykit.evaluate import make_run_dir
     from assemblykit.registry import STRATEGIES
 
     if strategy in PEG_STRATEGIES:
@@ -922,7 +927,7 @@ def run_faults(
         limits = SafetyLimits(max_force_n=max_force_n,
                               workspace_mm=((-10.0, 10.0), (-10.0, 10.0), (-12.0, 10.0)))  # fmt: skip
         starts = draw_calibration_errors(trials, np.random.SeedSequence([seed, 3])).tolist()
-        tl = 40.0 if time_limit_s is None else float(time_limit_s)
+        tl = 60.0 if time_limit_s is None else float(time_limit_s)
         err = None
     params = [
         {
@@ -944,20 +949,64 @@ def run_faults(
         for f, lv in conditions
         for i in range(trials)
     ]
-    run = Path(run_dir) if run_dir else make_run_dir(out, f"faults-{strategy}")
-    run.mkdir(parents=True, exist_ok=True)
-    t0 = _time.perf_counter()
+    run, journal = _open_faults_run(params, out, strategy, run_dir)
+    with journal.interruptible(late="complete"):
+        doc = _finish_faults(
+            params, run, journal, strategy, scene_name, conditions, applicable, skipped,
+            model=model, trials=trials, seed=seed, levels=levels, err=err, tl=tl, limits=limits,
+            workers=workers, progress=progress,
+        )  # fmt: skip
+        journal.finish()
+    return doc
+
+
+def _unit_key(p: dict[str, Any]) -> str:
+    """The journal key of one trial: fault, level and trial index."""
+    return f"{p['fault']}@{p['level']!r}#{p['trial']:06d}"
+
+
+def _open_faults_run(params: list[dict[str, Any]], out: Any, strategy: str, run_dir: Any):
+    """``(run directory, Journal)``: ``run_dir`` when given, else the newest unfinished run
+    of the same trials under ``out/faults-<strategy>/`` (resumed), else a new one. The key
+    is a hash of every trial's parameters, so only a run of the same trials is resumed."""
+    import sys
+    from pathlib import Path
+
+    from assemblykit._resume import Journal, config_key, find_unfinished
+    from assemblykit.evaluate import make_run_dir
+
+    key = config_key({"faults": params})
+    run = Path(run_dir) if run_dir else find_unfinished(out, key, f"faults-{strategy}/*")
+    if run is None:
+        run = make_run_dir(out, f"faults-{strategy}")
+    journal = Journal(run, key=key, total=len(params), what="trials")
+    if len(journal) and not journal.complete:
+        print(f"resuming {run}: {len(journal)} of {len(params)} trials done before",
+              file=sys.stderr, flush=True)  # fmt: skip
+    return run, journal
+
+
+def _finish_faults(params, run, journal, strategy, scene_name, conditions, applicable, skipped,
+                   *, model, trials, seed, levels, err, tl, limits, workers, progress):  # fmt: skip
+    """Run the trials the journal lacks (each kept as it ends), then write the outputs."""
+    import time as _time
+
+    from assemblykit._io import json_safe, write_csv, write_json
     from assemblykit.sim.record import run_episodes
 
+    run.mkdir(parents=True, exist_ok=True)
+    t0 = _time.perf_counter()
+    keys = [_unit_key(p) for p in params]
     if scene_name == "peg":
-        rows = run_episodes(_peg_fault_trial, params, workers=workers, progress=progress,
-                            description="fault trials")  # fmt: skip
+        rows = run_episodes(_peg_fault_trial, params, keys=keys, workers=workers,
+                            progress=progress, description="fault trials", journal=journal)  # fmt: skip
     else:
         from assemblykit.sim.mpcc import ensure_offscreen_gl
 
         ensure_offscreen_gl()  # rendering never happens in this process (isolate)
-        rows = run_episodes(_mpcc_fault_trial, params, workers=workers, progress=progress,
-                            description="mpcc fault trials", isolate=True)  # fmt: skip
+        rows = run_episodes(_mpcc_fault_trial, params, keys=keys, workers=workers,
+                            progress=progress, description="mpcc fault trials", isolate=True,
+                            journal=journal)  # fmt: skip
     summary = summarise_faults(rows, conditions)
     if "none" in summary:  # the shared no-fault point of every curve
         for f in applicable:

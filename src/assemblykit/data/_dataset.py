@@ -6,7 +6,8 @@ Shapes (aeon's convention):
   truncate explicitly and keep the original lengths in ``lengths``).
 - ``y``        (n,) int64 class ids in ``[0, len(class_names))``, or ``None``.
 - ``targets``  (n, d) float32 regression targets, units in ``target_units``, or ``None``.
-- ``images``   (n, C, H, W) uint8 or float32, or ``None``.
+- ``images``   (n, C, H, W) uint8 or float32 (finite unless ``nan_policy='allow'``), or
+  ``None``; ``meta["image_layout"]``, when set, names each of the C channels.
 - ``groups``   (n,) int64 or str: samples sharing a group (grid position, demonstration id)
   never straddle a train/test split.
 - ``split``    (n,) str, ``"train"``/``"test"``: an official split (archives), or ``None``.
@@ -15,7 +16,7 @@ Shapes (aeon's convention):
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,8 @@ class Dataset:
     target_names, target_units : sequence of str
         One name and one unit (``"mm"``, ``"rad"``, ``"N"``, ...) per target column.
     images : ndarray of shape (n, C, H, W), optional
+        uint8 is kept; any other real dtype is cast to float32 (finite unless
+        ``nan_policy='allow'``). ``meta["image_layout"]``, when set, must name the C channels.
     groups : ndarray of shape (n,), optional
     split : ndarray of shape (n,) of {"train", "test"}, optional
     lengths : ndarray of shape (n,), optional
@@ -56,7 +59,7 @@ class Dataset:
     meta : dict
         Task, provenance, anything JSON-serialisable.
     nan_policy : {"raise", "allow"}
-        Whether NaN/inf in ``X`` or ``targets`` is an error (default) or allowed
+        Whether NaN/inf in ``X``, ``targets`` or float ``images`` is an error (default) or allowed
         (e.g. missing values that a later step imputes).
     """
 
@@ -122,12 +125,12 @@ class Dataset:
                     f"{len(self.target_units)} target_units"
                 )
         if self.images is not None:
-            im = np.asarray(self.images)
-            if im.ndim != 4 or im.shape[0] != n:
-                raise DataError(f"images must have shape ({n}, C, H, W), got {im.shape}")
-            if im.dtype != np.uint8:
-                im = im.astype(np.float32)
-            self.images = np.ascontiguousarray(im)
+            self.images = self._check_images(self.images, n, self.nan_policy)
+        if not isinstance(self.meta, Mapping):
+            raise DataError(f"meta must be a dict, got {type(self.meta).__name__}")
+        self.meta = dict(self.meta)
+        if self.images is not None and "image_layout" in self.meta:
+            self._check_layout(self.meta["image_layout"], self.images.shape[1])
         if self.groups is not None:
             g = np.asarray(self.groups)
             if g.shape != (n,):
@@ -156,7 +159,51 @@ class Dataset:
             self.sample_rate = float(self.sample_rate)
             if not self.sample_rate > 0:
                 raise DataError(f"sample_rate must be positive, got {self.sample_rate}")
-        self.meta = dict(self.meta)
+
+    @staticmethod
+    def _check_images(images: Any, n: int, nan_policy: str) -> np.ndarray:
+        """``images`` as uint8 (kept) or float32 (any other real dtype), shape (n, C, H, W)."""
+        im = np.asarray(images)
+        if im.ndim != 4 or im.shape[0] != n:
+            raise DataError(f"images must have shape ({n}, C, H, W), got {im.shape}")
+        if min(im.shape[1:]) < 1:
+            raise DataError(f"images must have C, H, W >= 1, got shape {im.shape}")
+        if im.dtype == np.uint8:
+            return np.ascontiguousarray(im)
+        if im.dtype.kind not in "iuf":
+            raise DataError(
+                f"images must be uint8 or real numbers (stored as float32), got dtype {im.dtype}"
+            )
+        if nan_policy == "raise":
+            if im.dtype.kind == "f" and not np.isfinite(im).all():
+                bad = np.argwhere(~np.isfinite(im))[0]
+                raise DataError(
+                    f"images have NaN or inf (first at sample {bad[0]}, channel {bad[1]}); "
+                    "clean the data or pass nan_policy='allow'"
+                )
+            with np.errstate(over="ignore"):
+                out = im.astype(np.float32)
+            if not np.isfinite(out).all():
+                big = float(np.abs(im.astype(np.float64)).max())
+                raise DataError(
+                    f"images hold values beyond float32's range (|value| up to {big:.3g}); "
+                    "images are uint8 or float32"
+                )
+            return np.ascontiguousarray(out)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return np.ascontiguousarray(im, dtype=np.float32)
+
+    @staticmethod
+    def _check_layout(layout: Any, channels: int) -> None:
+        """``meta["image_layout"]`` names every channel of ``images``, one str each."""
+        if not isinstance(layout, (list, tuple)) or not all(isinstance(s, str) for s in layout):
+            raise DataError(
+                f"meta['image_layout'] must be a list of channel names (str), got {layout!r:.80}"
+            )
+        if len(layout) != channels:
+            raise DataError(
+                f"meta['image_layout'] names {len(layout)} channels but images have {channels}"
+            )
 
     @staticmethod
     def _check_labels(y: Any, n: int) -> np.ndarray | None:
@@ -253,7 +300,9 @@ class Dataset:
             out["classes"] = self.n_classes
             out["class_counts"] = np.bincount(self.y, minlength=self.n_classes).tolist()
         if self.targets is not None:
-            out["targets"] = [f"{n} [{u}]" for n, u in zip(self.target_names, self.target_units)]
+            out["targets"] = [
+                f"{n} [{u}]" for n, u in zip(self.target_names, self.target_units, strict=True)
+            ]
         if self.split is not None:
             out["train"] = int((self.split == "train").sum())
             out["test"] = int((self.split == "test").sum())

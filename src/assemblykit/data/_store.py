@@ -57,6 +57,10 @@ _HEADER_FIELDS = (
     "nan_policy",
 )
 _STR = None  # set lazily to h5py's utf-8 string dtype
+#: HDF5 file-format versions written: 1.10's object headers, B-trees and superblock carry
+#: checksums, so damaged metadata is refused by the library instead of being followed (the
+#: 1.8 defaults have none, and a flipped byte in an attribute can crash the reader).
+_LIBVER = ("v110", "latest")
 
 
 def _h5py():
@@ -102,6 +106,20 @@ def _create_field(
     f.create_dataset(name, data=data, **kwargs)
 
 
+def _write_attrs(f, header: dict[str, Any]) -> None:
+    """The root attributes. Text goes in as fixed-length UTF-8 bytes: stored in the
+    (checksummed) object header, not in HDF5's global heap, which has no checksum and
+    whose damaged entries the library can follow into a crash or an endless read."""
+    f.attrs["format"] = np.bytes_(FORMAT.encode())
+    f.attrs["version"] = VERSION
+    f.attrs["header"] = np.bytes_(json.dumps(header).encode())
+
+
+def _text(value: Any) -> Any:
+    """An attribute read back as str (fixed-length bytes or h5py's variable-length str)."""
+    return value.decode("utf-8") if isinstance(value, bytes) else value
+
+
 def save_dataset(ds: Dataset, path: str | Path) -> Path:
     """Write ``ds`` to ``path`` (HDF5) atomically; returns the path."""
     h5py = _h5py()
@@ -109,10 +127,8 @@ def save_dataset(ds: Dataset, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["version"] = VERSION
-            f.attrs["header"] = json.dumps(_header(ds))
+        with h5py.File(tmp, "w", libver=_LIBVER) as f:
+            _write_attrs(f, _header(ds))
             for name in _PER_SAMPLE:
                 value = getattr(ds, name)
                 if value is not None:
@@ -132,10 +148,15 @@ def _open_checked(path: Path, mode: str = "r"):
         f = h5py.File(path, mode)
     except OSError as exc:
         raise FormatError(f"{path}: not a readable HDF5 file ({exc})") from None
-    if f.attrs.get("format") != FORMAT:
+    try:
+        fmt = _text(f.attrs.get("format"))
+        version = int(f.attrs.get("version", -1))
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:
+        f.close()
+        raise FormatError(f"{path}: damaged HDF5 metadata ({exc})") from None
+    if fmt != FORMAT:
         f.close()
         raise FormatError(f"{path}: not an assemblykit dataset (attribute 'format' is missing)")
-    version = int(f.attrs.get("version", -1))
     if version > VERSION:
         f.close()
         raise FormatError(
@@ -145,14 +166,119 @@ def _open_checked(path: Path, mode: str = "r"):
     return f
 
 
+_NAME_LISTS = ("class_names", "target_names", "target_units", "channel_names", "channel_units")
+
+
+def _header_problem(header: Any) -> str | None:
+    """What is wrong with a parsed header (None: its fields have the types a reader needs)."""
+    if not isinstance(header, dict):
+        return f"it is a {type(header).__name__}, not an object"
+    missing = [k for k in ("fields", *_HEADER_FIELDS) if k not in header]
+    if missing:
+        return f"missing {', '.join(missing)}"
+    fields = header["fields"]
+    if not isinstance(fields, list) or not all(f in _PER_SAMPLE for f in fields):
+        return f"'fields' must list some of {list(_PER_SAMPLE)}, got {fields!r:.80}"
+    if len(set(fields)) != len(fields):
+        return f"'fields' lists a field twice: {fields}"
+    for k in _NAME_LISTS:
+        v = header[k]
+        if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
+            return f"{k!r} must be a list of str, got {v!r:.80}"
+    rate = header["sample_rate"]
+    if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))):
+        return f"'sample_rate' must be a number or null, got {rate!r:.40}"
+    if not isinstance(header["meta"], dict):
+        return f"'meta' must be an object, got {type(header['meta']).__name__}"
+    shapes = header.get("shapes", {})
+    if not isinstance(shapes, dict) or not all(
+        isinstance(v, list) and all(isinstance(d, int) and d >= 0 for d in v)
+        for v in shapes.values()
+    ):
+        return f"'shapes' must map fields to lists of sizes, got {shapes!r:.80}"
+    return None
+
+
 def _read_header(f, path: Path) -> dict[str, Any]:
     try:
         header = json.loads(f.attrs["header"])
-        for k in ("fields", *_HEADER_FIELDS):
-            header[k]
-    except (KeyError, ValueError, TypeError) as exc:
+    except (KeyError, ValueError, TypeError, OSError) as exc:
         raise FormatError(f"{path}: corrupt header ({exc})") from None
+    problem = _header_problem(header)
+    if problem:
+        raise FormatError(f"{path}: corrupt header ({problem})")
     return header
+
+
+def _decode(value: np.ndarray, where: str) -> np.ndarray:
+    """A string field read from HDF5 (bytes objects) as a str array."""
+    try:
+        return np.array([v.decode() if isinstance(v, bytes) else v for v in value], dtype=str)
+    except (UnicodeDecodeError, ValueError, TypeError) as exc:
+        raise FormatError(f"{where}: holds text that is not UTF-8 ({exc})") from None
+
+
+def _check_field(f, name: str, path: Path, shapes: dict[str, Any]) -> Any:
+    """The HDF5 dataset of field ``name``, checked before any sample data are read: an
+    array (not a group) of a plain dtype, its per-sample shape the header's, and every
+    chunk of it stored (a forged or cut-short field would otherwise read as fill values,
+    or ask for more memory than the file could ever hold)."""
+    h5py = _h5py()
+    if name not in f:
+        raise FormatError(f"{path}: field {name!r} is listed in the header but missing")
+    d = f[name]
+    if not isinstance(d, h5py.Dataset):
+        raise FormatError(f"{path}: field {name!r} is a {type(d).__name__}, not an array")
+    if d.dtype.kind not in "biufSUO" or d.dtype.fields is not None or d.dtype.subdtype:
+        raise FormatError(f"{path}: field {name!r} has unsupported dtype {d.dtype}")
+    want = shapes.get(name)
+    if d.ndim == 0:
+        raise FormatError(f"{path}: field {name!r} is a scalar, not one row per sample")
+    if want is not None and list(d.shape[1:]) != list(want):
+        raise FormatError(
+            f"{path}: field {name!r} has per-sample shape {list(d.shape[1:])}, "
+            f"the header says {list(want)}"
+        )
+    size = int(np.prod(d.shape, dtype=np.int64))
+    if size and d.chunks is not None:
+        per_axis = [-(-n // c) for n, c in zip(d.shape, d.chunks, strict=True)]
+        expected = int(np.prod(per_axis, dtype=np.int64))
+        stored = d.id.get_num_chunks()
+        if stored != expected:
+            raise FormatError(
+                f"{path}: field {name!r} of shape {d.shape} has {stored} of its {expected} "
+                "data chunks; truncated or damaged"
+            )
+    elif size and d.dtype.kind != "O" and d.id.get_storage_size() < d.nbytes:
+        raise FormatError(
+            f"{path}: field {name!r} of shape {d.shape} stores {d.id.get_storage_size()} of "
+            f"its {d.nbytes} bytes; truncated or damaged"
+        )
+    return d
+
+
+def _read_field(f, name: str, path: Path, shapes: dict[str, Any]) -> np.ndarray:
+    d = None
+    try:  # a corrupted group index fails already in the membership test
+        d = _check_field(f, name, path, shapes)
+        value = d[()]
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:
+        if isinstance(exc, FormatError):
+            raise
+        raise FormatError(f"{path}: field {name!r} cannot be read ({exc}); truncated?") from None
+    except MemoryError:
+        size = f" of shape {d.shape} ({d.nbytes / 2**30:.1f} GiB)" if d is not None else ""
+        raise FormatError(f"{path}: field {name!r}{size} does not fit in memory") from None
+    if value.dtype == object or value.dtype.kind == "S":
+        value = _decode(value, f"{path}: field {name!r}")
+    return value
+
+
+def _to_dataset(kwargs: dict[str, Any], where: Path) -> Dataset:
+    try:
+        return Dataset(**kwargs)
+    except (DataError, TypeError, ValueError) as exc:
+        raise FormatError(f"{where}: {exc}") from None
 
 
 def load_dataset(path: str | Path) -> Dataset:
@@ -165,26 +291,12 @@ def load_dataset(path: str | Path) -> Dataset:
     with f:
         header = _read_header(f, path)
         kwargs: dict[str, Any] = {k: header[k] for k in _HEADER_FIELDS}
-        for name in header["fields"]:
-            try:  # a corrupted group index fails already in the membership test
-                if name not in f:
-                    raise FormatError(f"{path}: field {name!r} is listed in the header but missing")
-                value = f[name][()]
-            except (OSError, RuntimeError, KeyError) as exc:
-                raise FormatError(
-                    f"{path}: field {name!r} cannot be read ({exc}); truncated?"
-                ) from None
-            if value.dtype == object:
-                value = np.array(
-                    [v.decode() if isinstance(v, bytes) else v for v in value], dtype=str
-                )
-            kwargs[name] = value
-        if "X" not in kwargs:
+        if "X" not in header["fields"]:
             raise FormatError(f"{path}: no X field")
-    try:
-        return Dataset(**kwargs)
-    except DataError as exc:
-        raise FormatError(f"{path}: {exc}") from None
+        shapes = header.get("shapes", {})
+        for name in header["fields"]:
+            kwargs[name] = _read_field(f, name, path, shapes)
+    return _to_dataset(kwargs, path)
 
 
 _HEADER_JSON = "header.json"
@@ -202,15 +314,25 @@ def recorded_state(path: str | Path) -> tuple[dict[str, Any], int]:
         for seg in _segments(path):
             try:
                 with _h5py().File(seg, "r") as f:
-                    n += int(f["X"].shape[0]) if "X" in f else 0
+                    n += _rows(f, seg)
             except (OSError, KeyError, RuntimeError) as exc:
                 raise FormatError(f"{seg}: segment of an unfinished recording ({exc})") from None
         return dict(header.get("meta") or {}), n
     f = _open_checked(path)
     with f:
         header = _read_header(f, path)
-        n = int(f["X"].shape[0]) if "X" in f else 0
+        n = _rows(f, path)
     return dict(header.get("meta") or {}), n
+
+
+def _rows(f, path: Path) -> int:
+    """Samples in an open file or segment (0 without an X array)."""
+    d = f.get("X") if "X" in f else None
+    if d is None:
+        return 0
+    if not isinstance(d, _h5py().Dataset) or d.ndim == 0:
+        raise FormatError(f"{path}: field 'X' is not an array of samples")
+    return int(d.shape[0])
 
 
 def _fsync(path: Path) -> None:
@@ -235,9 +357,10 @@ def _read_dir_header(folder: Path) -> dict[str, Any] | None:
         if doc.get("format") != FORMAT:
             raise ValueError("attribute 'format' is missing")
         header = doc["header"]
-        for k in ("fields", *_HEADER_FIELDS):
-            header[k]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+        problem = _header_problem(header)
+        if problem:
+            raise ValueError(problem)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise FormatError(f"{path}: corrupt header of an unfinished recording ({exc})") from None
     if int(doc.get("version", -1)) > VERSION:
         raise FormatError(f"{path}: written by a newer assemblykit; upgrade assemblykit")
@@ -249,17 +372,26 @@ def _segment_keys(f) -> list[str]:
     return [k.decode() if isinstance(k, bytes) else str(k) for k in keys]
 
 
-def _read_segment(path: Path, fields: list[str]) -> tuple[dict[str, np.ndarray], list[str]]:
+def _read_segment(
+    path: Path, fields: list[str], shapes: dict[str, Any] | None = None
+) -> tuple[dict[str, np.ndarray], list[str]]:
+    """One segment's fields (checked against the header's per-sample ``shapes``; every
+    field one row per sample) and its batch keys."""
     h5py = _h5py()
+    again = "; delete it and rerun to record its batch again"
     try:
         with h5py.File(path, "r") as f:
-            arrays = {name: f[name][()] for name in fields}
+            arrays = {name: _read_field(f, name, path, shapes or {}) for name in fields}
             keys = _segment_keys(f)
-    except (OSError, KeyError, RuntimeError) as exc:
+    except FormatError as exc:
+        raise FormatError(f"{exc} (a segment of an unfinished recording{again})") from None
+    except (OSError, KeyError, RuntimeError, UnicodeDecodeError) as exc:
         raise FormatError(
-            f"{path}: segment of an unfinished recording cannot be read ({exc}); delete it "
-            "and rerun to record its batch again"
+            f"{path}: segment of an unfinished recording cannot be read ({exc}){again}"
         ) from None
+    rows = {name: len(v) for name, v in arrays.items()}
+    if len(set(rows.values())) > 1:
+        raise FormatError(f"{path}: fields of a segment differ in samples {rows}{again}")
     return arrays, keys
 
 
@@ -268,23 +400,24 @@ def _load_partial_dir(folder: Path) -> Dataset:
     if header is None:
         raise FormatError(f"{folder}: not an unfinished assemblykit recording (no {_HEADER_JSON})")
     parts: dict[str, list[np.ndarray]] = {name: [] for name in header["fields"]}
+    shapes = header.get("shapes", {})
     for seg in _segments(folder):
-        arrays, _ = _read_segment(seg, header["fields"])
+        arrays, _ = _read_segment(seg, header["fields"], shapes)
         for name, value in arrays.items():
             parts[name].append(value)
     kwargs: dict[str, Any] = {k: header[k] for k in _HEADER_FIELDS}
     for name, values in parts.items():
         if not values:  # nothing recorded yet: an empty dataset of the header's shapes
-            shape = header.get("shapes", {}).get(name, [])
-            values = [np.zeros((0, *shape), dtype=header.get("dtypes", {}).get(name, "f4"))]
-        value = np.concatenate(values)
-        if value.dtype == object:
-            value = np.array([v.decode() if isinstance(v, bytes) else v for v in value], dtype=str)
-        kwargs[name] = value
-    try:
-        return Dataset(**kwargs)
-    except DataError as exc:
-        raise FormatError(f"{folder}: {exc}") from None
+            shape = shapes.get(name, [])
+            try:
+                values = [np.zeros((0, *shape), dtype=header.get("dtypes", {}).get(name, "f4"))]
+            except TypeError as exc:
+                raise FormatError(f"{folder / _HEADER_JSON}: corrupt dtype of {name!r} ({exc})") from None  # fmt: skip
+        try:
+            kwargs[name] = np.concatenate(values)
+        except ValueError as exc:  # segments of different per-sample shapes (no header shapes)
+            raise FormatError(f"{folder}: segments of field {name!r} do not fit together ({exc})") from None  # fmt: skip
+    return _to_dataset(kwargs, folder)
 
 
 class DatasetWriter:
@@ -341,7 +474,7 @@ class DatasetWriter:
         for seg in _segments(self.partial):
             try:
                 with h5py.File(seg, "r") as f:
-                    self._n += int(f["X"].shape[0]) if "X" in f else 0
+                    self._n += _rows(f, seg)
                     self.done_keys.update(_segment_keys(f))
             except (OSError, KeyError, RuntimeError) as exc:
                 raise FormatError(
@@ -396,7 +529,7 @@ class DatasetWriter:
         final = self.partial / f"{self._next:06d}.h5"
         tmp = self.partial / f".{final.name}.tmp-{os.getpid()}"
         try:
-            with h5py.File(tmp, "w") as f:
+            with h5py.File(tmp, "w", libver=_LIBVER) as f:
                 for name in self._header["fields"]:  # uncompressed: joined on close
                     value = getattr(batch, name)
                     data = value.astype(object) if value.dtype.kind in "US" else value
@@ -463,10 +596,8 @@ class DatasetWriter:
                     d[n0:] = value.astype(object) if value.dtype.kind in "US" else value
 
         try:
-            with h5py.File(tmp, "w") as f:
-                f.attrs["format"] = FORMAT
-                f.attrs["version"] = VERSION
-                f.attrs["header"] = json.dumps(header)
+            with h5py.File(tmp, "w", libver=_LIBVER) as f:
+                _write_attrs(f, header)
                 for seg in segments:
                     arrays, seg_keys = _read_segment(seg, fields)
                     keys.extend(seg_keys)
