@@ -220,7 +220,7 @@ def _peg(root: Path, rep: Report) -> None:
         "same ones, 15 s limit, safety layer at 40 N (joint-torque regressor trained above)."
     )
     rep.table(
-        ["strategy", "success", "95% CI (Wilson)", "median s", "peak N", "safety events"],
+        ["strategy", "success", "95% CI (Wilson)", "median s", "peak N", "over-force trials"],
         [[k, s["success_rate"], s["success_rate_ci95"], s["median_seconds"],
           s["peak_force_max"], s["safety_violations"]] for k, s in trials["strategies"].items()],
     )  # fmt: skip
@@ -261,7 +261,7 @@ def _mpcc(root: Path, rep: Report) -> None:
     )
     rep.table(
         ["strategy", "success <= 1", "<= 5 buckling attempts", "mean |error| after alignment mm",
-         "safety events"],
+         "over-force trials"],
         [[k, v["1"]["rate"], v["5"]["rate"], doc["mean_abs_error_mm"][k],
           doc["safety_violations"][k]] for k, v in doc["success_at"].items()],
     )  # fmt: skip
@@ -341,7 +341,7 @@ def _caec(root: Path, rep: Report) -> None:
         "iterations, mean over runs."
     )
     rep.table(
-        ["strategy", "success <= 1", "<= 5", "safety events"],
+        ["strategy", "success <= 1", "<= 5", "over-force trials"],
         [[k, v["1"]["mean"], v["5"]["mean"], trials["safety_violations"][k]]
          for k, v in trials["success_at"].items()],
     )  # fmt: skip

@@ -108,9 +108,9 @@ def write_caec_report(run: Path, doc, rows, strategies, recording, cfg) -> None:
     rep.table(
         ["strategy", *[f"success ≤{k} (mean ± std over runs)" for k in budgets],
          "mean |error| at first press dx, dy, dz [mm], rx, ry, rz [deg]", "mean servo cycles",
-         "peak force max [N]", "safety events"],
+         "peak force max [N]", "over-force trials", "safety stops"],
         [[k, *[_fmt_at(s[k]["success_at"][b]) for b in budgets], s[k]["mean_abs_error"],
-          s[k]["mean_servo_cycles"], s[k]["peak_force_max"], s[k]["safety_violations"]]
+          s[k]["mean_servo_cycles"], s[k]["peak_force_max"], s[k]["safety_violations"], s[k]["safety_stops"]]
          for k in strategies],
         caption="success after at most k buckling iterations (seed 002 Fig. 10 analogue)",
     )  # fmt: skip

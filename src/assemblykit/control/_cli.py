@@ -65,7 +65,8 @@ def peg(
         typer.echo(
             f"{name:20s} success {s['success_rate']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] (Wilson)  "
             f"median {s['median_seconds'] if s['median_seconds'] is not None else float('nan'):.2f} s  "
-            f"peak {s['peak_force_max']:.1f} N  safety events {s['safety_violations']}"
+            f"peak {s['peak_force_max']:.1f} N  over-force trials {s['safety_violations']}  "
+            f"safety stops {s.get('safety_stops', 0)}"
         )
     typer.echo(f"wrote {doc['run_dir']}")
 
@@ -107,7 +108,8 @@ def btb(
         ci = s["success_rate_ci95"]
         typer.echo(
             f"{name:12s} success {s['success_rate']:.3f} [{ci[0]:.3f}, {ci[1]:.3f}] (Wilson)  "
-            f"peak {s['peak_force_max']:.1f} N  safety events {s['safety_violations']}"
+            f"peak {s['peak_force_max']:.1f} N  over-force trials {s['safety_violations']}  "
+            f"safety stops {s.get('safety_stops', 0)}"
         )
     typer.echo(f"wrote {doc['run_dir']}")
 
@@ -155,7 +157,8 @@ def mpcc(
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
     if json_out:
-        keys = ("success_at", "mean_abs_error_mm", "safety_violations", "run_dir")
+        keys = ("success_at", "mean_abs_error_mm", "safety_violations", "safety_stops",
+                "safety_violations_definition", "run_dir")  # fmt: skip
         typer.echo(
             json.dumps({k: doc[k] for k in keys} | {"strategies": doc["strategies"]}, indent=2)
         )
@@ -168,7 +171,7 @@ def mpcc(
         e = s["mean_abs_error_mm"] or [float("nan")] * 2
         typer.echo(
             f"{name:40s} {at}  mean |e| {e[0]:.2f}/{e[1]:.2f} mm  "
-            f"safety events {s['safety_violations']}"
+            f"over-force trials {s['safety_violations']}  safety stops {s['safety_stops']}"
         )
     typer.echo(f"wrote {doc['run_dir']}")
 
@@ -220,6 +223,8 @@ def caec(
             "success_at",
             "p_values",
             "safety_violations",
+            "safety_stops",
+            "safety_violations_definition",
             "mean_abs_error",
             "proposed",
             "run_dir",
@@ -233,7 +238,10 @@ def caec(
             f"≤{k}: {v['mean']:.3f}±{(v['std'] if v['std'] is not None else float('nan')):.3f}"
             for k, v in s["success_at"].items()
         )
-        typer.echo(f"{name:40s} {at}  safety events {s['safety_violations']}")
+        typer.echo(
+            f"{name:40s} {at}  over-force trials {s['safety_violations']}  "
+            f"safety stops {s['safety_stops']}"
+        )
     for base, tests in doc["p_values"].items():
         ps = "  ".join(f"≤{k}: p={v['p_value']}" for k, v in tests.items())
         typer.echo(f"  {doc['proposed']} vs {base}: {ps}")

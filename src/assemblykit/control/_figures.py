@@ -173,9 +173,9 @@ def write_trial_report(run: Path, doc: dict[str, Any], rows, cfg, scene_d) -> No
     s = doc["strategies"]
     rep.table(
         ["strategy", "success rate", "95% CI (Wilson)", "median s", "median cycles",
-         "peak |F| max [N]", "peak |F| median [N]", "safety events", "p99 cycle latency [ms]"],
+         "peak |F| max [N]", "peak |F| median [N]", "over-force trials", "safety stops", "p99 cycle latency [ms]"],
         [[k, s[k]["success_rate"], s[k]["success_rate_ci95"], s[k]["median_seconds"], s[k]["median_steps"],
-          s[k]["peak_force_max"], s[k]["peak_force_median"], s[k]["safety_violations"],
+          s[k]["peak_force_max"], s[k]["peak_force_median"], s[k]["safety_violations"], s[k]["safety_stops"],
           s[k]["cycle_latency_p99_ms"]] for k in strategies],
     )  # fmt: skip
     rep.table(

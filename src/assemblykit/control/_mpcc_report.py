@@ -108,9 +108,9 @@ def write_mpcc_report(run: Path, doc, rows, strategies, frames, cfg) -> None:
     budgets = list(s[strategies[0]]["success_at"])
     rep.table(
         ["strategy", *[f"success ≤{k} [95% CI]" for k in budgets], "mean abs error after alignment x, y [mm]",
-         "mean iterations", "peak force max [N]", "safety events"],
+         "mean iterations", "peak force max [N]", "over-force trials", "safety stops"],
         [[k, *[_rate(s[k]["success_at"][b]) for b in budgets],
-          s[k]["mean_abs_error_mm"], s[k]["mean_iterations"], s[k]["peak_force_max"], s[k]["safety_violations"]]
+          s[k]["mean_abs_error_mm"], s[k]["mean_iterations"], s[k]["peak_force_max"], s[k]["safety_violations"], s[k]["safety_stops"]]
          for k in strategies],
         caption="success after at most k buckling attempts (seed 003 Table 3 / Fig. 9 analogue)",
     )  # fmt: skip

@@ -62,6 +62,7 @@ from assemblykit.control._caec_strategy import (
     run_caec_strategy,
     servo_increment,
 )
+from assemblykit.control.trials import SAFETY_VIOLATIONS_DEFINITION, safety_counts
 from assemblykit.errors import ConfigError, FormatError
 from assemblykit.evaluate._stats import wilson_interval
 
@@ -312,16 +313,13 @@ def summarise_caec_trials(
     runs: int,
     *,
     budgets: tuple[int, ...] = SUCCESS_AT,
+    max_force_n: float = 40.0,
 ) -> dict[str, dict[str, Any]]:
     """Per strategy: ``success_at`` (mean/std over runs, pooled Wilson CI), errors, safety."""
     out: dict[str, dict[str, Any]] = {}
     for name in strategies:
         mine = [r for r in rows if r["strategy"] == name]
         n = len(mine)
-        counts = dict.fromkeys(CAEC_SAFETY_KINDS, 0)
-        for r in mine:
-            for k, v in r["safety_counts"].items():
-                counts[k] = counts.get(k, 0) + v
         ok = [r for r in mine if r["success"]]
         success_at = {}
         for k in budgets:
@@ -359,8 +357,7 @@ def summarise_caec_trials(
             "median_seconds_successful": float(np.median([r["seconds"] for r in ok])) if ok else None,
             "peak_force_max": float(max(r["peak_force"] for r in mine)) if mine else None,
             "peak_force_median": float(np.median([r["peak_force"] for r in mine])) if mine else None,
-            "safety_violations": int(sum(counts.values())),
-            "safety_by_kind": counts,
+            **safety_counts(mine, max_force_n, CAEC_SAFETY_KINDS),
             "status_counts": {s: sum(r["status"] == s for r in mine) for s in ("success", "blocked", "time_limit", "safety", "false_mate")},
             "servo_cycle_latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat else None,
             "servo_cycle_latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat else None,
@@ -519,7 +516,7 @@ def run_caec_trials(
             for r in rows
         ]  # fmt: skip
         write_csv(run_path / "results.csv", flat)
-        summary = summarise_caec_trials(rows, names, cfg.runs)
+        summary = summarise_caec_trials(rows, names, cfg.runs, max_force_n=cfg.max_force_n)
         proposed = names[0] if cfg.models else None
         p_values = {}
         if proposed is not None:
@@ -549,6 +546,8 @@ def run_caec_trials(
                 "p_values": p_values,
                 "mean_abs_error": {s: summary[s]["mean_abs_error"] for s in names},
                 "safety_violations": {s: summary[s]["safety_violations"] for s in names},
+                "safety_stops": {s: summary[s]["safety_stops"] for s in names},
+                "safety_violations_definition": SAFETY_VIOLATIONS_DEFINITION,
                 "gate_shift": recording.get("gate_shift") if recording else None,
                 "wall_seconds": time.perf_counter() - t0,
                 "run_dir": str(run_path),

@@ -63,7 +63,8 @@ from assemblykit.control._mpcc_strategy import (
     buckling_points,
     run_mpcc_strategy,
 )
-from assemblykit.control.safety import SAFETY_KINDS, SafetyLimits
+from assemblykit.control.safety import SafetyLimits
+from assemblykit.control.trials import SAFETY_VIOLATIONS_DEFINITION, safety_counts
 from assemblykit.errors import ConfigError, FormatError
 from assemblykit.evaluate._stats import wilson_interval
 
@@ -341,16 +342,13 @@ def summarise_mpcc_trials(
     *,
     budgets: tuple[int, ...] = SUCCESS_AT,
     tolerance_mm: float = 0.8,
+    max_force_n: float = 40.0,
 ) -> dict[str, dict[str, Any]]:
     """Per strategy: ``success_at`` (Wilson CIs), errors after alignment, safety, times."""
     out: dict[str, dict[str, Any]] = {}
     for name in strategies:
         mine = [r for r in rows if r["strategy"] == name]
         n = len(mine)
-        counts = dict.fromkeys(SAFETY_KINDS, 0)
-        for r in mine:
-            for k, v in r["safety_counts"].items():
-                counts[k] = counts.get(k, 0) + v
         ok = [r for r in mine if r["success"]]
         success_at = {}
         for k in budgets:
@@ -382,8 +380,7 @@ def summarise_mpcc_trials(
             "median_seconds_successful": float(np.median([r["seconds"] for r in ok])) if ok else None,
             "peak_force_max": float(max(r["peak_force"] for r in mine)) if mine else None,
             "peak_force_median": float(np.median([r["peak_force"] for r in mine])) if mine else None,
-            "safety_violations": int(sum(counts.values())),
-            "safety_by_kind": counts,
+            **safety_counts(mine, max_force_n),
             "status_counts": {s: sum(r["status"] == s for r in mine) for s in ("success", "blocked", "time_limit", "safety")},
             "cycle_latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat else None,
         }  # fmt: skip
@@ -462,7 +459,9 @@ def run_mpcc_trials(
             for r in rows
         ]
         write_csv(run / "results.csv", flat)
-        summary = summarise_mpcc_trials(rows, names, tolerance_mm=cfg.tolerance_mm)
+        summary = summarise_mpcc_trials(
+            rows, names, tolerance_mm=cfg.tolerance_mm, max_force_n=cfg.max_force_n
+        )
         sig = [half_normal_sigma_for_mean(m) for m in CALIBRATION_ERROR_MEAN_MM]
         doc = json_safe(
             {
@@ -486,6 +485,8 @@ def run_mpcc_trials(
                 "success_at": {s: summary[s]["success_at"] for s in names},
                 "mean_abs_error_mm": {s: summary[s]["mean_abs_error_mm"] for s in names},
                 "safety_violations": {s: summary[s]["safety_violations"] for s in names},
+                "safety_stops": {s: summary[s]["safety_stops"] for s in names},
+                "safety_violations_definition": SAFETY_VIOLATIONS_DEFINITION,
                 "wall_seconds": time.perf_counter() - t0,
                 "run_dir": str(run),
             }

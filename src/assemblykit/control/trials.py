@@ -37,6 +37,8 @@ from assemblykit.evaluate._stats import wilson_interval
 __all__ = [
     "PegTrialConfig",
     "run_peg_trials",
+    "SAFETY_VIOLATIONS_DEFINITION",
+    "safety_counts",
     "summarise_trials",
     "wilson_interval",
 ]
@@ -158,19 +160,40 @@ def _peg_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+#: What ``safety_violations`` counts in every ``assemble`` summary (and in ``faults``).
+SAFETY_VIOLATIONS_DEFINITION = (
+    "trials in which the true contact force exceeded max_force_n at any sensor sample "
+    "(retraction included); the safety layer's own stops are safety_stops (by kind in "
+    "safety_by_kind): a refused step or workspace command never reaches the robot"
+)
+
+
+def safety_counts(
+    rows: list[dict[str, Any]], max_force_n: float, kinds: tuple[str, ...] = SAFETY_KINDS
+) -> dict[str, Any]:
+    """``safety_violations`` (true over-force trials), ``safety_stops`` and
+    ``safety_by_kind`` of trial rows with ``peak_force`` and ``safety_counts``."""
+    counts = dict.fromkeys(kinds, 0)
+    for r in rows:
+        for k, v in r["safety_counts"].items():
+            counts[k] = counts.get(k, 0) + v
+    return {
+        "safety_violations": int(sum(r["peak_force"] > max_force_n for r in rows)),
+        "safety_stops": int(sum(counts.values())),
+        "safety_by_kind": counts,
+    }
+
+
 def summarise_trials(
-    rows: list[dict[str, Any]], strategies: list[str]
+    rows: list[dict[str, Any]], strategies: list[str], *, max_force_n: float = 40.0
 ) -> dict[str, dict[str, Any]]:
-    """Per strategy: success rate + Wilson 95 % CI, medians, peak force, safety events."""
+    """Per strategy: success rate + Wilson 95 % CI, medians, peak force, safety violations
+    and stops (:func:`safety_counts`)."""
     out: dict[str, dict[str, Any]] = {}
     for name in strategies:
         mine = [r for r in rows if r["strategy"] == name]
         n = len(mine)
         ok = [r for r in mine if r["success"]]
-        counts = dict.fromkeys(SAFETY_KINDS, 0)
-        for r in mine:
-            for k, v in r["safety_counts"].items():
-                counts[k] = counts.get(k, 0) + v
         peaks = [r["peak_force"] for r in mine]
         lat = [v for r in mine for v in r["latency_s"]]
         out[name] = {
@@ -183,8 +206,7 @@ def summarise_trials(
             "median_steps": float(np.median([r["steps"] for r in ok])) if ok else None,
             "peak_force_max": float(max(peaks)) if peaks else None,
             "peak_force_median": float(np.median(peaks)) if peaks else None,
-            "safety_violations": int(sum(counts.values())),
-            "safety_by_kind": counts,
+            **safety_counts(mine, max_force_n),
             "status_counts": {
                 s: sum(r["status"] == s for r in mine)
                 for s in ("success", "time_limit", "step_limit", "safety")
@@ -283,7 +305,7 @@ def _finish_peg_trials(cfg, params, run, journal, scene_d, limits, ray_address, 
         for r in rows
     ]
     write_csv(run / "results.csv", flat)
-    summary = summarise_trials(rows, list(cfg.strategies))
+    summary = summarise_trials(rows, list(cfg.strategies), max_force_n=cfg.max_force_n)
     doc = json_safe(
         {
             "task": "peg",
@@ -321,8 +343,10 @@ def _headline(summary: dict[str, dict[str, Any]], strategies: list[str]) -> dict
         "median_seconds",
         "peak_force_max",
         "safety_violations",
+        "safety_stops",
     )
-    return {k: {s: summary[s][k] for s in strategies} for k in keys}
+    out = {k: {s: summary[s].get(k) for s in strategies} for k in keys}
+    return out | {"safety_violations_definition": SAFETY_VIOLATIONS_DEFINITION}
 
 
 # ---- BtB connector mating (seed 000 §4.6.2) ---------------------------------------------------

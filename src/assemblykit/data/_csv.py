@@ -62,7 +62,9 @@ def _read_table(path: Path, text_cols: Sequence[str], delimiter: str):
             na_values=["", "nan", "NaN", "NA"],
         )
     except pd.errors.EmptyDataError:
-        raise FormatError(f"{path}: the file is empty; expected a header row and data rows")
+        raise FormatError(
+            f"{path}: the file is empty; expected a header row and data rows"
+        ) from None
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise FormatError(f"{path}: not a readable CSV file ({exc})") from None
     if len(df) == 0:
@@ -326,7 +328,7 @@ def _read_wide(path: Path, opts: dict[str, Any]) -> Dataset:
     series = []
     for k in range(len(df)):
         chans = []
-        for ch, block, cols in zip(channels, blocks, columns):
+        for block, cols in zip(blocks, columns, strict=True):
             row = block[k]
             finite = np.isfinite(row)
             n = int(finite.sum())
