@@ -280,3 +280,19 @@ def test_bad_settings_are_refused():
         DSNNRegressor(config="huge").fit(X, y)
     with pytest.raises(ConfigError, match="n_features"):
         DSNNRegressor(config="tiny", n_features=6).fit(X, y)
+
+
+def test_image_input_checks_refuse_empty_and_out_of_range_images():
+    from assemblykit.models._siamese import check_images
+
+    ok = np.random.default_rng(0).random((2, 12, 8, 8)).astype(np.float32)
+    assert check_images(ok).dtype == np.float32
+    with pytest.raises(DataError, match="empty"):
+        check_images(ok[:0])
+    with pytest.raises(DataError, match="empty"):
+        check_images(np.zeros((2, 12, 0, 8), np.uint8))
+    with pytest.raises(DataError, match=r"in \[0, 1\].*uint8"):
+        check_images(ok * 255.0)  # 0-255 as float: meaningless to the network
+    with pytest.raises(DataError, match="dtype bool"):
+        check_images(ok > 0.5)
+    assert check_images((ok * 255).astype(np.uint8)).dtype == np.uint8

@@ -599,14 +599,22 @@ def check_images(images: Any, *, name: str = "images") -> np.ndarray:
             f"then the m deviation images, RGB each (two cameras: (n, 12, H, W) = "
             f"[ref cam_x, ref cam_y, dev cam_x, dev cam_y]); got shape {images.shape}"
         )
+    if images.shape[0] == 0 or images.shape[2] == 0 or images.shape[3] == 0:
+        raise DataError(f"{name} is empty: shape {images.shape}; expected n >= 1 images of H, W >= 1")  # fmt: skip
     if images.dtype != np.uint8:
-        if not np.issubdtype(images.dtype, np.floating) and not np.issubdtype(
-            images.dtype, np.integer
+        if images.dtype == np.bool_ or not (
+            np.issubdtype(images.dtype, np.floating) or np.issubdtype(images.dtype, np.integer)
         ):
             raise DataError(f"{name} must be uint8 or float in [0, 1]; got dtype {images.dtype}")
         images = images.astype(np.float32, copy=False)
         if not np.isfinite(images).all():
             raise DataError(f"{name} has NaN or inf")
+        lo, hi = float(images.min()), float(images.max())
+        if lo < -1e-6 or hi > 1.0 + 1e-6:
+            raise DataError(
+                f"{name}: float images must be in [0, 1], got values in [{lo:.4g}, {hi:.4g}] "
+                "(0-255 images: pass them as uint8)"
+            )
     return np.ascontiguousarray(images)
 
 
