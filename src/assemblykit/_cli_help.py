@@ -4,7 +4,7 @@ Kept in a module that imports nothing, so the CLI modules can use them without l
 scenes (MuJoCo) when ``assemblykit --help`` is run.
 """
 
-__all__ = ["AUTO_WORKERS", "RAY_ADDRESS_HELP", "WORKERS_HELP"]
+__all__ = ["AUTO_WORKERS", "RAY_ADDRESS_HELP", "WORKERS_HELP", "resume_help"]
 
 #: The default of every ``--workers`` option: one process per CPU this process may use.
 AUTO_WORKERS = "auto"
@@ -19,3 +19,12 @@ RAY_ADDRESS_HELP = (
     "start`), HOST:PORT (its head), 'ray://HOST:10001' (Ray Client) or 'local' (a one-machine "
     "Ray started for this command). Needs `pip install 'assemblykit[ray]'`."
 )
+
+
+def resume_help(units: str) -> str:
+    """The help text of a command's ``--resume RUN_DIR`` option; ``units`` what it keeps
+    ("trials", "fits")."""
+    return (
+        "Resume this interrupted run (same options). Without it the newest unfinished run of "
+        f"the same options under --out is resumed; finished {units} are kept."
+    )

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import typer
 
+from assemblykit._cli_help import resume_help
+
 app = typer.Typer(
     name="assemblykit",
     help="Learning-based robotic assembly: datasets, encodings, models, digital twin, loops.",
@@ -141,8 +143,7 @@ def bench(
         None,
         "--resume",
         metavar="RUN_DIR",
-        help="Resume this interrupted run (same options). Without it the newest unfinished "
-        "run of the same options under --out is resumed; finished fits are kept.",
+        help=resume_help("fits"),
     ),
 ) -> None:
     """Fit and score models on one dataset over repeated seeds; write a run directory.

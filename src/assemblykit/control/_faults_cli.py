@@ -6,6 +6,7 @@ import json
 
 import typer
 
+from assemblykit._cli_help import resume_help
 from assemblykit.sim.record import WORKERS_HELP
 
 
@@ -40,8 +41,7 @@ def faults(
         None,
         "--resume",
         metavar="RUN_DIR",
-        help="Resume this interrupted run (same options). Without it the newest unfinished "
-        "run of the same options under --out is resumed; finished trials are kept.",
+        help=resume_help("trials"),
     ),
 ) -> None:
     """Inject faults (sensor dropout, stuck, spikes, drift, camera, calibration, lag, bad model)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import typer
 
-from assemblykit._cli_help import RAY_ADDRESS_HELP, WORKERS_HELP
+from assemblykit._cli_help import RAY_ADDRESS_HELP, WORKERS_HELP, resume_help
 
 
 def tune(
@@ -36,8 +36,7 @@ def tune(
         None,
         "--resume",
         metavar="RUN_DIR",
-        help="Resume this interrupted run (same options). Without it the newest unfinished "
-        "run of the same options under --out is resumed; finished trials are kept.",
+        help=resume_help("trials"),
     ),
     json_out: bool = typer.Option(False, "--json", help="Print the result document as JSON."),
 ) -> None:
