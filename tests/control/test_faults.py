@@ -459,3 +459,58 @@ def test_faults_sigterm_keeps_finished_trials_and_rerun_gives_identical_results(
     # the journal is complete: the same command now starts a new run
     assert lines[0] == (run / "journal.jsonl").read_text().splitlines()[0]
     assert (run / "journal.jsonl").read_text().rstrip().endswith('{"complete":true}')
+
+
+# ---- the BtB connector twin --------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny_btb_classifier(tmp_path_factory):
+    """A saved (meaningless) BtB region classifier on 1 x 50 Fz series: the CLI's --model."""
+    import torch
+
+    from assemblykit.control.predictor import Predictor
+    from assemblykit.sim.btb import BtbConfig
+    from assemblykit.tasks.bench import make_estimator
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(40, 1, 50)).astype(np.float32)
+    y = np.arange(40) % 5
+    est = make_estimator("dnn-classifier:max_epochs=2,hidden_units=8", seed=0, device="cpu")
+    est.fit(X, y)
+    out = tmp_path_factory.mktemp("btbpred") / "run"
+    names = ("class1", "class2", "class3", "class4", "outside")
+    Predictor(est, channels=("Fz",), window=50, kind="classifier", class_names=names,
+              info={"task": "btb", "dataset_config": BtbConfig().to_dict()}).save(out)  # fmt: skip
+    return out
+
+
+def test_faults_cli_runs_the_btb_loop_under_faults(tmp_path, tiny_btb_classifier):
+    """btb-mating through SafeRobot -> FaultyRobot -> BtB twin: no camera or calibration
+    faults; an always-NaN classifier and a zero-filled F/T sensor end in safe stops; the
+    true force never passes 40 N."""
+    from assemblykit.cli import app
+
+    res = CliRunner().invoke(
+        app,
+        ["faults", "--strategy", "btb-mating", "--model", str(tiny_btb_classifier), "--trials", "2",
+         "--levels", "0,1", "--fault", "nan-model", "--fault", "zeros", "--fault", "occlusion",
+         "--fault", "calibration-drift", "--time-limit", "1.5", "--workers", "1", "--json",
+         "--out", str(tmp_path)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert doc["task"] == "btb" and doc["faults"] == ["nan-model", "zeros"]
+    assert doc["skipped_faults"] == ["occlusion", "calibration-drift"]
+    assert doc["safety_limits"]["max_step_mm"] == 0.5 and doc["time_limit_s"] == 1.5
+    nan, zeros = doc["results"]["nan-model"]["1"], doc["results"]["zeros"]["1"]
+    assert nan["safe_stops_by_kind"] == {"non_finite": 2} and nan["safe_stop_ok"]
+    assert zeros["safe_stops_by_kind"] == {"sensor_mismatch": 2}
+    assert doc["safety_violations"] == 0 and doc["safe_stops_required_ok"] is True
+    for cells in doc["results"].values():
+        for c in cells.values():
+            assert c["trials"] == 2 and c["true_peak_force_max"] < 40.0
+    assert (next((tmp_path / "faults-btb-mating").iterdir()) / "degradation.png").is_file()
+    bad = CliRunner().invoke(app, ["faults", "--strategy", "btb-mating", "--trials", "1"])
+    assert bad.exit_code == 2 and "needs --model" in bad.output

@@ -127,7 +127,17 @@ def test_cli_simulates_writes_config_and_one_figure_per_class(tmp_path):
     cfg = tmp_path / "tiny.toml"
     cfg.write_text("grid_step_mm = 0.1\nrepetitions = 1\noutside_repetitions = 0\n")
     out = tmp_path / "btb.h5"
-    args = ["simulate", "btb", "--out", str(out), "--config", str(cfg), "--seed", "4", "--no-progress"]
+    args = [
+        "simulate",
+        "btb",
+        "--out",
+        str(out),
+        "--config",
+        str(cfg),
+        "--seed",
+        "4",
+        "--no-progress",
+    ]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     assert "simulated s per wall s" in res.output
@@ -138,6 +148,30 @@ def test_cli_simulates_writes_config_and_one_figure_per_class(tmp_path):
     for c in np.unique(ds.y):
         assert (tmp_path / f"btb_{ds.class_names[c]}.png").stat().st_size > 1000
     bad = CliRunner().invoke(
-        app, ["simulate", "btb", "--out", str(tmp_path / "b.h5"), "--config", str(cfg), "--seed", "-1"]
+        app,
+        ["simulate", "btb", "--out", str(tmp_path / "b.h5"), "--config", str(cfg), "--seed", "-1"],
     )
     assert bad.exit_code != 0 and "seed must be >= 0" in bad.output
+
+
+def test_push_once_is_the_stepped_twin_and_stays_bit_identical():
+    """push_once = BtbTwin under the stop rule; the digests are the results of push_once
+    before the twin was split out (same draws in the same order)."""
+    import hashlib
+
+    from assemblykit.sim.btb import BtbTwin
+
+    for off, seed, digest, peak, mated in (
+        ((0.04, 0.02), 5, "9c0c7028c92c48e9", 29.980206014398927, True),
+        ((0.135, 0.0), 1, "615d1c3237c6744d", 29.930769753498982, False),
+    ):
+        p = push_once(CFG, off, np.random.default_rng(seed))
+        h = hashlib.sha256(p.readings.tobytes() + p.series.tobytes()).hexdigest()[:16]
+        assert (h, p.peak_force, p.mated, p.stopped) == (digest, peak, mated, "target")
+    # the twin alone, never moved: only the sensor noise and gravity (plug ~2 g)
+    twin = BtbTwin(CFG, (0.0, 0.0), np.random.default_rng(0), duration_s=0.01)
+    for _ in range(10):
+        twin.tick()
+    assert twin.k == 10 and twin.ee_z > -1e-6 and not twin.seated()
+    with pytest.raises(ConfigError, match="duration_s"):
+        twin.tick()

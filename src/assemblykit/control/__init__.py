@@ -4,6 +4,7 @@ Importing this package registers the strategies in :data:`assemblykit.registry.S
 """
 
 from assemblykit.control import (
+    _btb_robot,  # noqa: F401  (registers the BtB strategies)
     caec,  # noqa: F401  (registers the CAEC strategies)
     mpcc,  # noqa: F401  (registers the MPCC strategies)
     strategies,  # noqa: F401  (registers the strategies)

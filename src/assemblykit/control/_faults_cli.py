@@ -15,10 +15,11 @@ def faults(
         ...,
         "--strategy",
         help="search-and-hop | search-and-insert | spiral | straight-descent (peg twin), "
-        "iterative-alignment | calibration-only (mpcc twin).",
+        "iterative-alignment | calibration-only (mpcc twin), btb-mating | btb-blind (BtB "
+        "connector twin).",
     ),
     model: str = typer.Option(
-        None, "--model", help="Predictor (peg) or aligner (mpcc) run directory."
+        None, "--model", help="Predictor (peg, btb-mating) or aligner (mpcc) run directory."
     ),
     trials: int = typer.Option(100, "--trials", help="Trials per fault and level."),
     fault: list[str] = typer.Option(
@@ -29,10 +30,15 @@ def faults(
     ),
     seed: int = typer.Option(0, "--seed"),
     error_mm: float = typer.Option(
-        None, "--error-mm", help="Peg start errors uniform in ±this [mm] (default 20)."
+        None,
+        "--error-mm",
+        help="Start errors uniform in ±this per axis [mm] (default: peg 20; btb ±1.5 x "
+        "half-tolerance).",
     ),
     time_limit: float = typer.Option(
-        None, "--time-limit", help="Seconds per trial (default 15 peg, 60 mpcc)."
+        None,
+        "--time-limit",
+        help="Seconds per trial (default 15 peg, 60 mpcc, 2.5 btb-mating, 0.5 btb-blind).",
     ),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),

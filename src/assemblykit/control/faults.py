@@ -32,6 +32,11 @@ or the MPCC aligner (:class:`FaultyAligner`); camera faults change
 :meth:`FaultyRobot.images`; calibration drift moves the start pose of the MPCC twin (the
 true offset grows, the believed frame stays) and biases the believed pose of the peg twin.
 
+The BtB connector twin (:class:`~assemblykit.control._btb_robot.BtbTwinRobot`, strategies
+``btb-mating`` and ``btb-blind``) gets the sensor and actuator faults and, for the learned
+``btb-mating``, the model faults on its region classifier; it has no camera, and no
+calibration drift (a 2 mm drift against a ±0.09 mm tolerance is another task).
+
 Judged on the truth
 -------------------
 Every sensor tick the injector also audits the **true** twin (:class:`TruthAudit`): the
@@ -58,6 +63,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from assemblykit.control import _btb_robot  # noqa: F401  (registers the BtB strategies)
 from assemblykit.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -123,7 +129,7 @@ class Fault:
     level : float in [0, 1]
     rng : numpy.random.Generator
         The trial's fault generator.
-    scene : {"peg", "mpcc"}
+    scene : {"peg", "mpcc", "btb"}
 
     Class attributes
     ----------------
@@ -136,7 +142,7 @@ class Fault:
 
     name: ClassVar[str] = "none"
     needs: ClassVar[str | None] = None
-    scenes: ClassVar[tuple[str, ...]] = ("peg", "mpcc")
+    scenes: ClassVar[tuple[str, ...]] = ("peg", "mpcc", "btb")
     #: The level from which no success is possible (the run must end in a safe stop).
     impossible_from: ClassVar[float | None] = None
 
@@ -243,16 +249,18 @@ class ZeroFill(Dropout):
 
 @register_fault("stuck")
 class Stuck(Fault):
-    """The F/T sensor freezes: from an onset (uniform in 0.5-3 s) it repeats one value.
+    """The F/T sensor freezes: from an onset (uniform in 0.5-3 s; on the BtB twin, whose
+    pushes last 0.12 s, in 0.02-0.12 s: during the first push) it repeats one value.
 
     It stays stuck for ``level * 10 s`` (``level = 1``: to the end); stamps stay fresh.
     """
 
     max_s = 10.0
+    onset_s: ClassVar[dict[str, tuple[float, float]]] = {"btb": (0.02, 0.12)}
 
     def __init__(self, **kw: Any):
         super().__init__(**kw)
-        self.onset = float(self.rng.uniform(0.5, 3.0))
+        self.onset = float(self.rng.uniform(*self.onset_s.get(self.scene, (0.5, 3.0))))
         self.until = math.inf if self.level >= 1.0 else self.onset + self.level * self.max_s
         self.value: np.ndarray | None = None
 
@@ -310,9 +318,11 @@ class CalibrationDrift(Fault):
     MPCC twin: the start pose (the calibrated placement) moves by it, so the true offset
     grows while the believed frame stays (seed 003's calibration error, made worse). Peg
     twin: the believed TCP pose is off by it in x, y and by ``level * 1 mm`` (random sign)
-    in z, so depth and contact height are misjudged.
+    in z, so depth and contact height are misjudged. Not applied to the BtB twin (its
+    tolerance is ±0.09 mm: a 2 mm drift is no degradation but a different task).
     """
 
+    scenes = ("peg", "mpcc")
     drift_mm = 2.0
     z_mm = 1.0
 
@@ -676,9 +686,12 @@ class FaultyAligner:
 
 PEG_STRATEGIES = ("search-and-hop", "search-and-insert", "spiral", "straight-descent")
 MPCC_STRATEGIES = ("iterative-alignment", "calibration-only")
+BTB_STRATEGIES = ("btb-mating", "btb-blind")
+#: Default seconds per trial (the BtB loop: up to 9 pushes of ~0.18 s with retractions).
+_TIME_LIMIT_S = {"peg": 15.0, "mpcc": 60.0, "btb-mating": 2.5, "btb-blind": 0.5}
 #: Tolerance of the true-pose check of a reported success [mm].
 DEPTH_TOLERANCE_MM = 0.25
-_EPISODE_BASE = {"peg": 3_000_000, "mpcc": 4_000_000}
+_EPISODE_BASE = {"peg": 3_000_000, "mpcc": 4_000_000, "btb": 5_000_000}
 
 
 def _seed_of(name: str) -> int:
@@ -777,6 +790,36 @@ def _mpcc_fault_trial(params: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
+def _btb_fault_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One BtB trial under one fault: the strategy on :class:`BtbTwinRobot` through the
+    safety layer and the injector; success needs the plug truly on the seat at the end."""
+    from assemblykit.control._btb_robot import BtbTwinRobot
+    from assemblykit.control._loop import run_strategy
+    from assemblykit.control.safety import SafetyLimits
+    from assemblykit.control.trials import _predictor
+    from assemblykit.registry import STRATEGIES
+    from assemblykit.sim.btb import BtbConfig
+
+    fault = _fault_for(params)
+    limits = SafetyLimits(**params["limits"])
+    cfg = BtbConfig.from_dict(params["scene"])
+    name = params["strategy"]
+    kw: dict[str, Any] = {"config": cfg}
+    if STRATEGIES.get(name).tags.get("learned"):
+        kw["predictor"] = faulty_predictor(_predictor(params["model"], "auto"), fault)
+    strategy = STRATEGIES.create(name, **kw)
+    rng = np.random.default_rng(np.random.SeedSequence([params["episode"]]))
+    twin = BtbTwinRobot(
+        cfg, rng, tuple(params["start_mm"]), max_seconds=params["time_limit_s"] + 1.0
+    )
+    faulty = FaultyRobot(twin, fault, limits)
+    res = run_strategy(faulty, strategy, limits=limits, time_limit_s=params["time_limit_s"])
+    row = _row(params, res.status, res.success, twin.mated(), faulty, res.safety_events, res.seconds)  # fmt: skip
+    row.update(pushes=strategy.pushes, start_offset_mm=list(params["start_mm"]),
+               final_offset_mm=twin.true_offset_mm().tolist())  # fmt: skip
+    return row
+
+
 def summarise_faults(rows: list[dict[str, Any]], conditions: list[tuple[str, float]]) -> dict[str, Any]:  # fmt: skip
     """Per fault and level: trials, success rate (Wilson 95 %), violations, safe stops."""
     from assemblykit.evaluate._stats import wilson_interval
@@ -869,7 +912,10 @@ def run_faults(
 
     The no-fault condition (level 0) is run once and shared by every fault's curve. Peg
     starts are uniform in ``±error_mm`` (default 20 mm as ``assemble peg``); MPCC starts are
-    seed 003's calibration errors. Returns (and writes as metrics.json) the summary.
+        seed 003's calibration errors. BtB starts are ``assemble btb``'s (uniform in ±1.5 x the
+    half-tolerance per axis; ``error_mm`` makes them uniform in ±error_mm), under
+    :func:`~assemblykit.control._btb_robot.btb_safety_limits`. Returns (and writes as
+    metrics.json) the summary.
 
     Every finished trial is kept in ``RUN_DIR/journal.jsonl`` (:mod:`assemblykit._resume`):
     SIGINT/SIGTERM stops after the running trials (exit 130/143), and rerunning the same
@@ -885,8 +931,11 @@ def run_faults(
         scene_name = "peg"
     elif strategy in MPCC_STRATEGIES:
         scene_name = "mpcc"
+    elif strategy in BTB_STRATEGIES:
+        scene_name = "btb"
     else:
-        raise ConfigError(f"faults: --strategy must be one of {PEG_STRATEGIES + MPCC_STRATEGIES}, got {strategy!r}")  # fmt: skip
+        known = PEG_STRATEGIES + MPCC_STRATEGIES + BTB_STRATEGIES
+        raise ConfigError(f"faults: --strategy must be one of {known}, got {strategy!r}")
     learned = bool(STRATEGIES.get(strategy).tags.get("learned"))
     if learned and not model:
         raise ConfigError(f"faults: strategy {strategy!r} needs --model RUN_DIR")
@@ -912,7 +961,24 @@ def run_faults(
         err = 20.0 if error_mm is None else float(error_mm)
         rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
         starts = rng.uniform(-err, err, size=(trials, 2)).tolist()
-        tl = 15.0 if time_limit_s is None else float(time_limit_s)
+        tl = _TIME_LIMIT_S["peg"] if time_limit_s is None else float(time_limit_s)
+    elif scene_name == "btb":
+        from assemblykit.control._btb_robot import btb_safety_limits
+        from assemblykit.control.trials import _predictor
+        from assemblykit.sim.btb import BtbConfig
+
+        base = dict(_predictor(model).info.get("dataset_config") or {}) if model else {}
+        cfg = BtbConfig.from_dict(base)
+        scene_d = cfg.to_dict()
+        limits = btb_safety_limits(max_force_n)
+        half = np.array([cfg.tolerance_x_mm, cfg.tolerance_y_mm]) / 2
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))  # assemble btb's starts
+        if error_mm is None:
+            starts = (rng.uniform(-1.5, 1.5, size=(trials, 2)) * half).tolist()
+        else:
+            starts = rng.uniform(-float(error_mm), float(error_mm), size=(trials, 2)).tolist()
+        err = error_mm
+        tl = _TIME_LIMIT_S[strategy] if time_limit_s is None else float(time_limit_s)
     else:
         import json
 
@@ -927,7 +993,7 @@ def run_faults(
         limits = SafetyLimits(max_force_n=max_force_n,
                               workspace_mm=((-10.0, 10.0), (-10.0, 10.0), (-12.0, 10.0)))  # fmt: skip
         starts = draw_calibration_errors(trials, np.random.SeedSequence([seed, 3])).tolist()
-        tl = 60.0 if time_limit_s is None else float(time_limit_s)
+        tl = _TIME_LIMIT_S["mpcc"] if time_limit_s is None else float(time_limit_s)
         err = None
     params = [
         {
@@ -997,8 +1063,9 @@ def _finish_faults(params, run, journal, strategy, scene_name, conditions, appli
     run.mkdir(parents=True, exist_ok=True)
     t0 = _time.perf_counter()
     keys = [_unit_key(p) for p in params]
-    if scene_name == "peg":
-        rows = run_episodes(_peg_fault_trial, params, keys=keys, workers=workers,
+    if scene_name in ("peg", "btb"):
+        fn = _peg_fault_trial if scene_name == "peg" else _btb_fault_trial
+        rows = run_episodes(fn, params, keys=keys, workers=workers,
                             progress=progress, description="fault trials", journal=journal)  # fmt: skip
     else:
         from assemblykit.sim.mpcc import ensure_offscreen_gl

@@ -29,6 +29,7 @@ import numpy as np
 
 from assemblykit._io import json_safe, write_csv, write_json
 from assemblykit.config import Config
+from assemblykit.control._btb_robot import BTB_REGION_RADIUS, btb_candidates  # noqa: F401
 from assemblykit.control._loop import run_strategy
 from assemblykit.control.safety import SAFETY_KINDS, SafetyLimits
 from assemblykit.errors import ConfigError
@@ -85,7 +86,12 @@ class PegTrialConfig(Config):
         from assemblykit.registry import STRATEGIES
 
         for s in self.strategies:
-            STRATEGIES.get(s)
+            scene = STRATEGIES.get(s).tags.get("scene")
+            if scene != "peg":
+                peg = ", ".join(STRATEGIES.list(scene="peg"))
+                raise ConfigError(
+                    f"strategy {s!r} is for the {scene} scene, not the peg twin; peg strategies: {peg}"
+                )
         learned = [s for s in self.strategies if STRATEGIES.get(s).tags.get("learned")]
         if learned and not self.model:
             raise ConfigError(f"strategies {learned} need a model (--model RUN_DIR)")
@@ -350,18 +356,8 @@ def _headline(summary: dict[str, dict[str, Any]], strategies: list[str]) -> dict
 
 
 # ---- BtB connector mating (seed 000 §4.6.2) ---------------------------------------------------
-
-#: Normalised elliptic radius standing for each region class (the middle of its ring; seed
-#: 000's classes are rings by distance from G, so they give the size of the correction,
-#: not its direction); "outside" is the collection's 1.5x half-tolerance.
-BTB_REGION_RADIUS = {
-    "class1": 0.22,
-    "class2": 0.575,
-    "class3": 0.825,
-    "class4": 1.1,
-    "outside": 1.5,
-}
-_DIRECTIONS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
+# The strategies through the Robot protocol (faults runs) are in control/_btb_robot.py;
+# assemble btb runs the episode-level loop below on the pusher (results as before).
 
 
 def btb_mating(
@@ -377,8 +373,6 @@ def btb_mating(
     diagonals) until a push mates, ``max_pushes`` is reached, or a push exceeds the force
     limit (a safety event: stop).
     """
-    cfg = pusher.config
-    hx, hy = cfg.tolerance_x_mm / 2, cfg.tolerance_y_mm / 2
     events: list[dict[str, Any]] = []
     peak = 0.0
     t0 = time.perf_counter()
@@ -389,12 +383,9 @@ def btb_mating(
     if push.peak_force > max_force_n:
         events.append({"kind": "force", "value": push.peak_force, "limit": max_force_n})
     mated = push.mated
-    origin = pusher.offset_mm.copy()
-    r = BTB_REGION_RADIUS.get(label, 1.5)
-    for ux, uy in _DIRECTIONS:
+    for target in btb_candidates(pusher.offset_mm, label, pusher.config):
         if mated or events or pusher.pushes >= max_pushes:
             break
-        target = origin - np.array([ux * r * hx, uy * r * hy]) / (np.sqrt(2) if ux and uy else 1.0)
         pusher.move_relative(target - pusher.offset_mm)
         push = pusher.push()
         peak = max(peak, push.peak_force)

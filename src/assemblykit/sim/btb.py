@@ -81,6 +81,9 @@ __all__ = [
     "CLASS_NAMES",
     "BtbConfig",
     "BtbPush",
+    "BtbTwin",
+    "btb_series",
+    "btb_stop_rule",
     "build_btb_spec",
     "collection_points",
     "episode_params",
@@ -564,6 +567,142 @@ def _sensor(config: BtbConfig):
     return dynpick(sample_rate=config.sensor_rate_hz)
 
 
+class BtbTwin:
+    """The scene of one push, stepped one sensor sample at a time.
+
+    The randomisation is drawn from ``rng`` in :func:`push_once`'s order (friction, contact
+    scale, film scale when ``randomise``, then the sensor's additive errors over the run),
+    so a twin stepped under :func:`push_once`'s stop rule gives its results bit for bit.
+
+    Parameters
+    ----------
+    config : BtbConfig
+    offset_mm : (dx, dy)
+        Actual plug offset from G [mm] (repeatability already added).
+    rng : numpy.random.Generator
+    randomise : bool, default True
+    duration_s : float, optional
+        Longest run from the first sample (sensor errors are drawn for it); default the
+        collection's episode duration.
+
+    Attributes
+    ----------
+    k : int
+        Index of the newest sensor sample (0 at construction).
+    t, readings, true_wrench : (S,), (S, 6), (S, 6)
+        Sample times from the start [s], DynPick readings (not tared), noise-free wrench.
+    cmd : float
+        EE z position command [m] (0 at the start, ``approach_mm`` above the walls).
+    peak_force, deepest : float
+        Largest true Fz [N] and lowest EE z [m] at any physics step so far.
+    """
+
+    def __init__(
+        self,
+        config: BtbConfig,
+        offset_mm: tuple[float, float],
+        rng: np.random.Generator,
+        *,
+        randomise: bool = True,
+        duration_s: float | None = None,
+    ):
+        import mujoco
+
+        if randomise:
+            mu = float(rng.uniform(*config.friction))
+            cs = 1.0 + float(rng.uniform(-1, 1)) * config.contact_stiffness_spread
+            fs = 1.0 + float(rng.uniform(-1, 1)) * config.film_stiffness_spread
+        else:
+            mu, cs, fs = float(np.mean(config.friction)), 1.0, 1.0
+        self.config = config
+        self._mj = mujoco
+        self.model = build_btb_spec(
+            config, offset_mm=offset_mm, friction=mu, contact_scale=cs, film_scale=fs
+        ).compile()
+        self.data = mujoco.MjData(self.model)
+        self.sensor = _sensor(config)
+        self.dt = self.model.opt.timestep
+        self.period = 1.0 / config.sensor_rate_hz
+        dur = config.episode_duration_s if duration_s is None else float(duration_s)
+        self.n_samples = int(math.floor(dur / self.period + 1e-9)) + 1
+        self.t = np.arange(self.n_samples) * self.period
+        self._errors = self.sensor.additive_errors(self.t, 6, rng)
+        self.steps_per_sample = max(1, int(round(self.period / self.dt)))
+        self._jz = self.model.joint("robot_z").qposadr[0]
+        self._plug = self.model.body("plug").id
+        self.offset_mm = (float(offset_mm[0]), float(offset_mm[1]))
+        self.readings = np.zeros((self.n_samples, 6))
+        self.true_wrench = np.zeros((self.n_samples, 6))
+        self.cmd = 0.0
+        self._ramp: tuple[float, float, float, float | None] | None = None
+        self.peak_force = 0.0
+        self.deepest = 0.0
+        self.k = 0
+        self._read()
+
+    #: EE z travel at which the plug sits on the seat [m].
+    @property
+    def seat_ee_z(self) -> float:
+        return -(self.config.approach_mm + WALL_TOP_Z - SEAT_Z) * MM
+
+    @property
+    def ee_z(self) -> float:
+        """Current EE z travel from the start [m] (negative: down)."""
+        return float(self.data.qpos[self._jz])
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def seated(self) -> bool:
+        """The plug is on the seat now (within 0.01 mm)."""
+        return self.ee_z <= self.seat_ee_z + 0.01 * MM
+
+    def _read(self) -> None:
+        k = self.k
+        w = -np.asarray(self.data.sensordata[:6], dtype=float)  # what the plug exerts
+        self.true_wrench[k] = w
+        self.readings[k] = self.sensor.digitise(w + self._errors[k])
+
+    def ramp(self, t0: float, z0: float, speed_m_s: float, end: float | None = None) -> None:
+        """Command ``z0 - speed * (t - t0)`` from the next physics step (evaluated at the
+        step's end time), until ``end`` [m] is reached (None: until :meth:`hold`)."""
+        self._ramp = (float(t0), float(z0), float(speed_m_s), end)
+
+    def hold(self) -> None:
+        """Hold the current command (drop the ramp in flight)."""
+        self._ramp = None
+
+    def moving(self) -> bool:
+        return self._ramp is not None
+
+    def set_offset(self, offset_mm: tuple[float, float]) -> None:
+        """Move the plug to another offset from G (the XY stage; only clear of the walls)."""
+        self.model.body_pos[self._plug, :2] = np.asarray(offset_mm, dtype=float) * MM
+        self.offset_mm = (float(offset_mm[0]), float(offset_mm[1]))
+        self._mj.mj_forward(self.model, self.data)
+
+    def tick(self) -> None:
+        """Run one sensor period and read the sensor (sample ``k + 1``)."""
+        if self.k + 1 >= self.n_samples:
+            raise ConfigError("BtbTwin ran past its duration_s; build it with a longer one")
+        mj, m, d = self._mj, self.model, self.data
+        dt = self.dt
+        for _ in range(self.steps_per_sample):
+            if self._ramp is not None:
+                t0, z0, v, end = self._ramp
+                c = z0 - v * (d.time + dt - t0)
+                if end is not None and (c - end) * v <= 0:
+                    c, self._ramp = end, None
+                self.cmd = c
+            d.ctrl[0] = self.cmd
+            mj.mj_step(m, d)
+            self.peak_force = max(self.peak_force, -float(d.sensordata[2]))
+            self.deepest = min(self.deepest, float(d.qpos[self._jz]))
+        self.k += 1
+        self._read()
+
+
 def push_once(
     config: BtbConfig,
     offset_mm: tuple[float, float],
@@ -571,81 +710,70 @@ def push_once(
     *,
     randomise: bool = True,
 ) -> BtbPush:
-    """Simulate one push at the actual offset ``offset_mm`` (repeatability already added)."""
-    import mujoco
-
-    if randomise:
-        mu = float(rng.uniform(*config.friction))
-        cs = 1.0 + float(rng.uniform(-1, 1)) * config.contact_stiffness_spread
-        fs = 1.0 + float(rng.uniform(-1, 1)) * config.film_stiffness_spread
-    else:
-        mu, cs, fs = float(np.mean(config.friction)), 1.0, 1.0
-    model = build_btb_spec(
-        config, offset_mm=offset_mm, friction=mu, contact_scale=cs, film_scale=fs
-    ).compile()
-    data = mujoco.MjData(model)
-    sensor = _sensor(config)
-    dt = model.opt.timestep
-    period = 1.0 / config.sensor_rate_hz
-    n_samples = int(math.floor(config.episode_duration_s / period + 1e-9)) + 1
-    t_s = np.arange(n_samples) * period
-    errors = sensor.additive_errors(t_s, 6, rng)
-    steps_per_sample = max(1, int(round(period / dt)))
+    """Simulate one push at the actual offset ``offset_mm`` (repeatability already added):
+    a :class:`BtbTwin` under the collection's stop rule."""
+    twin = BtbTwin(config, offset_mm, rng, randomise=randomise)
+    period, n_samples = twin.period, twin.n_samples
     n_tare = max(1, int(round(config.tare_s / period)))
     v = config.speed_mm_s * MM
-    seat_ee_z = -(config.approach_mm + WALL_TOP_Z - SEAT_Z) * MM  # EE travel when seated
-    jz = model.joint("robot_z").qposadr[0]
-
-    readings = np.zeros((n_samples, 6))
-    true = np.zeros((n_samples, 6))
+    readings = twin.readings
     offset = np.zeros(6)
-    cmd = 0.0
     moving, stopped = False, "stroke"
-    t_move = config.tare_s
-    peak = 0.0
-    deepest = 0.0
     for k in range(n_samples):
         if k > 0:
-            for _ in range(steps_per_sample):
-                if moving:
-                    cmd = -v * (data.time + dt - t_move)
-                data.ctrl[0] = cmd
-                mujoco.mj_step(model, data)
-                peak = max(peak, -float(data.sensordata[2]))
-                deepest = min(deepest, float(data.qpos[jz]))
-        w = -np.asarray(data.sensordata[:6], dtype=float)  # what the plug exerts on the sensor
-        true[k] = w
-        readings[k] = sensor.digitise(w + errors[k])
+            twin.tick()
         if k + 1 == n_tare:
             offset = readings[:n_tare].mean(axis=0)
+            twin.ramp(config.tare_s, 0.0, v)
             moving = True
         elif moving:
             fz = readings[k, 2] - offset[2]
-            # Stop one sensor period early enough that the force cannot pass the limit.
-            rise = config.robot_stiffness_n_per_mm * config.speed_mm_s * period
-            if fz >= config.target_force_n or fz + rise >= config.force_limit_n:
+            stop = btb_stop_rule(fz, config)
+            if stop:
+                twin.hold()
                 moving = False
-                stopped = "target" if fz >= config.target_force_n else "limit"
+                stopped = stop
     tared_fz = readings[:, 2] - offset[2]
-    i0 = n_tare - 1
-    t_push = (
-        t_s[i0]
-        + (np.arange(1, config.series_length + 1) / config.series_length) * config.push_duration_s
-    )
-    idx = np.clip(np.searchsorted(t_s, t_push + 1e-12, side="right") - 1, 0, n_samples - 1)
-    mated = bool(deepest <= seat_ee_z + 0.01 * MM)  # plug bottom within 0.01 mm of the seat
+    series = btb_series(twin.t, tared_fz, twin.t[n_tare - 1], config)
     return BtbPush(
-        t=t_s,
+        t=twin.t,
         readings=readings,
         tare_offset=offset,
-        true_wrench=true,
-        series=tared_fz[idx],
+        true_wrench=twin.true_wrench,
+        series=series,
         offset_mm=(float(offset_mm[0]), float(offset_mm[1])),
-        mated=mated,
-        peak_force=peak,
+        mated=bool(twin.deepest <= twin.seat_ee_z + 0.01 * MM),  # plug within 0.01 mm of seat
+        peak_force=twin.peak_force,
         stopped=stopped,
-        sim_time_s=float(data.time),
+        sim_time_s=twin.time,
     )
+
+
+def btb_stop_rule(fz: float, config: BtbConfig) -> str:
+    """The push's stop rule on a tared Fz reading: ``"target"`` at the target force,
+    ``"limit"`` one sensor period before the force could pass the limit, ``""`` go on."""
+    period = 1.0 / config.sensor_rate_hz
+    rise = config.robot_stiffness_n_per_mm * config.speed_mm_s * period
+    if fz >= config.target_force_n:
+        return "target"
+    if fz + rise >= config.force_limit_n:
+        return "limit"
+    return ""
+
+
+def btb_series(
+    t: np.ndarray, tared_fz: np.ndarray, t_start: float, config: BtbConfig
+) -> np.ndarray:
+    """The dataset's series: ``series_length`` samples of tared Fz at equal times over the
+    nominal push duration from ``t_start`` (sample k at the (k+1)/L point; the newest
+    sample at or before each time)."""
+    t = np.asarray(t, dtype=float)
+    t_push = (
+        t_start
+        + (np.arange(1, config.series_length + 1) / config.series_length) * config.push_duration_s
+    )
+    idx = np.clip(np.searchsorted(t, t_push + 1e-12, side="right") - 1, 0, len(t) - 1)
+    return np.asarray(tared_fz)[idx]
 
 
 def _push_rng(config: BtbConfig, point_index: int, rep: int) -> np.random.Generator:
