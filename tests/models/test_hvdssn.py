@@ -129,6 +129,34 @@ def test_predict_step_is_the_causal_chain(name, data, fitted):
     )
 
 
+def test_training_contexts_are_the_models_own_previous_predictions(fitted, data):
+    """The training pass gates each step with the model's own previous length-1
+    prediction (zeros at the start), whatever ``context`` holds: the training graph is the
+    one predict(sequence_ids=...) and the run-time steps evaluate (no teacher forcing)."""
+    X, _, groups = data
+    module = fitted.net_.module_
+    assert module.own_context
+    seq = np.flatnonzero(groups == 0)  # one sequence of 4 steps
+    images = torch.as_tensor(X[seq][None])
+    lengths = torch.tensor([len(seq)])
+    ctx_a = torch.zeros(1, len(seq), 6)
+    ctx_b = torch.randn(1, len(seq), 6) * 5
+    with torch.no_grad():
+        out_a, out_b = module(images, lengths, ctx_a), module(images, lengths, ctx_b)
+        np.testing.assert_array_equal(out_a.numpy(), out_b.numpy())  # context ignored
+        causal = fitted.predict(X[seq], sequence_ids=groups[seq], causal=True)
+        offline = fitted.predict(X[seq], sequence_ids=groups[seq])
+        np.testing.assert_allclose(out_a[0, :, 1].numpy(), causal, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(out_a[0, :, 0].numpy(), offline, rtol=1e-5, atol=1e-5)
+        module.own_context = False  # teacher forcing: the given context is used
+        try:
+            assert not np.allclose(module(images, lengths, ctx_b).numpy(), out_a.numpy())
+        finally:
+            module.own_context = True
+    with pytest.raises(ConfigError, match="train_context"):
+        _fit("hvdssn", data, train_context="truth")
+
+
 def test_offline_bilstm_uses_the_whole_sequence(fitted, data):
     X, _, groups = data
     offline = fitted.predict(X, sequence_ids=groups)

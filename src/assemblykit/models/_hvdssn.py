@@ -38,15 +38,21 @@ the tests: 0.78 of the mean predictor's RMSE after 30 epochs with the softmax, 0
 0.13 for the FC head without it). ``softmax_output=False`` drops the softmax (FC then the
 linear projection), an ablation this package adds; the default keeps the text.
 
-Context and time. The gating context's deviation ``d`` is, at training, the previous step's
-target within its sequence (zeros at a sequence start); offline prediction with
-``sequence_ids`` feeds back the model's own previous prediction (autoregressive); without
-``sequence_ids`` it is zero. The reference observation is gated with ``d = 0`` (it is taken
-at the target pose, where the deviation is zero by definition), so its fused features do not
-depend on the context. Offline the (Bi)LSTM runs over the whole sequence; at run time
-:meth:`HVDSSNRegressor.predict_step` is causal: a length-1 pass of the network (zero LSTM
-state) over the current observation with the most recent prediction as the context, which
-is all it keeps (:class:`HVDSSNState`). So that this run-time path is trained too, the loss of
+Context and time. The gating context's deviation ``d`` is the model's own prediction for
+the previous step of the sequence (zeros at a sequence start), detached from the gradient:
+at training (``train_context="prediction"``, the default) as in offline prediction with
+``sequence_ids`` and at run time, so that the network is trained on the contexts it will
+see. ``train_context="target"`` feeds the previous step's *true* target instead (teacher
+forcing), which leaks the answer on servo-like sequences: consecutive deviations differ by
+one servo step, so a linear fit on the previous target predicts the current one to MAE
+0.05-0.07 mm / deg on ``simulate caec`` data (the median predictor: 0.26-0.68), a shortcut
+through the gates that the test-time context (the model's own prediction, zero at the
+start) does not offer. Without ``sequence_ids`` the context is zero. The reference
+observation is gated with ``d = 0`` (it is taken at the target pose, where the deviation is
+zero by definition), so its fused features do not depend on the context. Offline the
+(Bi)LSTM runs over the whole sequence; at run time :meth:`HVDSSNRegressor.predict_step` is
+causal: a length-1 pass of the network (zero LSTM state) over the current observation with
+the most recent prediction as the context, which is all it keeps (:class:`HVDSSNState`). So that this run-time path is trained too, the loss of
 a recurrent head adds ``step_loss_weight`` times the loss of the same steps passed as length-1
 sequences (our addition; the text only says the temporal model is offline). ``predict(...,
 sequence_ids=..., causal=True)`` returns exactly the chained ``predict_step`` outputs;
@@ -450,6 +456,8 @@ class HVDSSNGraph(nn.Module):
         self.register_buffer("target_mean", torch.zeros(n_outputs))
         self.register_buffer("target_scale", torch.ones(n_outputs))
         self.step_weight = 0.0  # training loss weight of the length-1 passes (set by fit)
+        #: forward's contexts: the model's own previous predictions (True) or ``context``
+        self.own_context = True
 
     # -- encoders
 
@@ -522,6 +530,8 @@ class HVDSSNGraph(nn.Module):
         valid = (torch.arange(t, device=images.device)[None, :] < lengths[:, None]).reshape(-1)
         flat = images.reshape(b * t, *images.shape[2:])[valid]
         ref, cur = self.encode(flat)
+        if self.own_context:
+            return self._forward_own_context(ref, cur, valid, b, t, lengths)
         x, _ = self.pair(ref, cur, context.reshape(b * t, -1)[valid].to(flat.device).float())
         seq = x.new_zeros(b * t, x.shape[-1])
         seq[valid] = x
@@ -531,6 +541,33 @@ class HVDSSNGraph(nn.Module):
             one = self.run_head(seq.reshape(b * t, 1, -1)).reshape(b, t, -1)
         else:
             one = pred
+        return torch.stack([pred, one], dim=2)
+
+    def _forward_own_context(self, ref, cur, valid, b: int, t: int, lengths: torch.Tensor):
+        """:meth:`forward` with each step gated by the model's own (detached) length-1
+        prediction for the previous step, zeros at the start: the contexts of
+        ``predict(..., sequence_ids=...)`` and of the run-time steps."""
+        like = self._like(*cur)
+
+        def grid(z):
+            if z is None:
+                return None
+            g = z.new_zeros(b * t, z.shape[-1])
+            g[valid] = z
+            return g.reshape(b, t, -1)
+
+        ref_g, cur_g = [grid(z) for z in ref], [grid(z) for z in cur]
+        ctx = like.new_zeros(b, self.n_outputs)
+        xs, ones = [], []
+        for s in range(t):
+            at = [None if g is None else g[:, s] for g in (*ref_g, *cur_g)]
+            x, _ = self.pair(tuple(at[:2]), tuple(at[2:]), ctx)
+            p = self.run_head(x[:, None])[:, 0]
+            xs.append(x)
+            ones.append(p)
+            ctx = p.detach()
+        one = torch.stack(ones, dim=1)
+        pred = self.run_head(torch.stack(xs, dim=1), lengths) if self.head.recurrent else one
         return torch.stack([pred, one], dim=2)
 
 
@@ -656,6 +693,7 @@ _HV_RULES: dict[str, Callable[[Any], bool]] = {
     "n_features": optional(lambda v: positive_int(v) and v >= 4 and v % 2 == 0),
     "image_size": optional(lambda v: positive_int(v) and v >= MIN_IMAGE_SIZE),
     "softmax_output": lambda v: isinstance(v, (bool, np.bool_)),
+    "train_context": one_of("prediction", "target"),
     "step_loss_weight": nonneg_real,
     "weight_decay": nonneg_real,
     "visual_weights": optional(lambda v: isinstance(v, (str, os.PathLike))),
@@ -702,6 +740,10 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
     softmax_output : bool, default=True
         Softmax before the final linear projection, as §3.3 writes (see the module docstring
         for what it costs).
+    train_context : {"prediction", "target"}, default="prediction"
+        The gating context at training: the model's own detached prediction for the
+        previous step (what it gets at run time), or the previous step's true target
+        (teacher forcing; leaks the answer on servo sequences, see the module docstring).
     step_loss_weight : float, default=1.0
         Weight of the length-1 (run-time) passes in the loss of a recurrent head.
     visual_weights, tactile_weights : path or None
@@ -747,6 +789,7 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         n_features: int | None = None,
         image_size: int | None = None,
         softmax_output: bool = True,
+        train_context: str = "prediction",
         step_loss_weight: float = 1.0,
         visual_weights: str | None = None,
         tactile_weights: str | None = None,
@@ -857,6 +900,7 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
             torch.manual_seed(seed)
             module = self.build_graph(self.n_outputs_)
             module.step_weight = float(self.step_loss_weight)
+            module.own_context = self.train_context == "prediction"
             stats = rng.choice(train_samples, min(len(train_samples), STATS_SAMPLES), replace=False)
             stats = np.sort(stats)
             for pre, lo, hi in ((module.camera_preprocess, 0, 12), (module.tactile_preprocess, 12, 18)):  # fmt: skip
