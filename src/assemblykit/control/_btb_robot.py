@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from assemblykit.control.robot import history_window
 from assemblykit.errors import ConfigError
 from assemblykit.registry import STRATEGIES
 
@@ -181,10 +182,7 @@ class BtbTwinRobot:
         return np.zeros(0), np.zeros(0)  # a Cartesian robot here: no joint channels
 
     def history(self, n: int) -> np.ndarray:
-        h = np.array(list(self._hist)[-int(n) :]).T
-        if h.shape[1] < n:
-            h = np.concatenate([np.repeat(h[:, :1], int(n) - h.shape[1], axis=1), h], axis=1)
-        return h
+        return history_window(self._hist, n)
 
     def time(self) -> float:
         return self.twin.time - self._t0

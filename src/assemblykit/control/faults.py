@@ -64,6 +64,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from assemblykit.control import _btb_robot  # noqa: F401  (registers the BtB strategies)
+from assemblykit.control.robot import history_window
 from assemblykit.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -544,10 +545,7 @@ class FaultyRobot:
         return self._last.tau_ext.copy(), self._last.tau_in.copy()
 
     def history(self, n: int) -> np.ndarray:
-        h = np.array(list(self._hist)[-int(n) :]).T
-        if h.shape[1] < n:
-            h = np.concatenate([np.repeat(h[:, :1], int(n) - h.shape[1], axis=1), h], axis=1)
-        return h
+        return history_window(self._hist, n)
 
     def time(self) -> float:
         return float(self.robot.time())

@@ -25,11 +25,12 @@ between every strategy and the robot.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Robot"]
+__all__ = ["Robot", "history_window"]
 
 
 @runtime_checkable
@@ -56,3 +57,13 @@ class Robot(Protocol):
     def move_relative(self, delta_mm: np.ndarray) -> None: ...
 
     def step(self, seconds: float) -> None: ...
+
+
+def history_window(rows: Iterable[np.ndarray], n: int) -> np.ndarray:
+    """The last ``n`` sensor rows as ``(channels, n)`` for :meth:`Robot.history`; with fewer
+    rows (right after the start) the oldest one is repeated at the front."""
+    n = int(n)
+    h = np.array(list(rows)[-n:]).T
+    if h.shape[1] < n:
+        h = np.concatenate([np.repeat(h[:, :1], n - h.shape[1], axis=1), h], axis=1)
+    return h

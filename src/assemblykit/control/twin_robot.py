@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from assemblykit.control._gl import ensure_offscreen_gl
+from assemblykit.control.robot import history_window
 from assemblykit.errors import ConfigError
 
 __all__ = ["BtbTwinPusher", "PegTwinRobot", "ensure_offscreen_gl"]
@@ -195,10 +196,7 @@ class PegTwinRobot:
         return self._tau_ext.copy(), self._tau_in.copy()
 
     def history(self, n: int) -> np.ndarray:
-        h = np.array(list(self._hist)[-n:]).T
-        if h.shape[1] < n:  # right after the settle: repeat the oldest sample
-            h = np.concatenate([np.repeat(h[:, :1], n - h.shape[1], axis=1), h], axis=1)
-        return h
+        return history_window(self._hist, n)  # right after the settle: the oldest repeated
 
     def time(self) -> float:
         return float(self.data.time) - self._t0
