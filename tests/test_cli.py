@@ -44,3 +44,11 @@ def test_datasets_lists_shipped_archives_in_full():
 def test_every_command_has_help(argv):
     res = runner.invoke(app, [*argv, "--help"])
     assert res.exit_code == 0 and "Usage" in res.output
+
+
+@pytest.mark.parametrize("argv", [["simulate", "peg"], ["tune"], ["assemble", "peg"]])
+def test_ray_extra_survives_rich_markup(argv):
+    # rich reads "[ray]" as a style tag and drops it unless it is escaped
+    res = runner.invoke(app, [*argv, "--help"], terminal_width=200)
+    assert res.exit_code == 0
+    assert "assemblykit[ray]" in " ".join(res.output.split())

@@ -17,7 +17,7 @@ WORKERS_HELP = (
 RAY_ADDRESS_HELP = (
     "Run on a Ray cluster: 'auto' (the cluster this machine belongs to, started with `ray "
     "start`), HOST:PORT (its head), 'ray://HOST:10001' (Ray Client) or 'local' (a one-machine "
-    "Ray started for this command). Needs `pip install 'assemblykit[ray]'`."
+    "Ray started for this command). Needs `pip install 'assemblykit\\[ray]'`."
 )
 
 
