@@ -172,3 +172,35 @@ def test_image_cnn_contains_its_encoding():
     assert type(graph.encoder).__name__ == "GramianAngularFieldModule"
     images = graph.encoder(graph.standardize(torch.as_tensor(X)))
     assert tuple(images.shape) == (24, 1, 16, 16)  # PAA to half the length (25 for 50 steps)
+
+
+@pytest.mark.parametrize("name", ["cnn1d", "lstm", "inceptiontime"])
+def test_small_batches_skip_the_dataloader_with_the_same_outputs(name, monkeypatch):
+    from assemblykit.models import _torch_base
+
+    X, y = _sinusoids(n=24)
+    est = _tiny(name, max_epochs=2, batch_size=8, valid_fraction=0.0, patience=None).fit(X, y)
+    fast = est.predict_proba(X[:1])
+    calls = []
+    orig = type(est.net_).predict_proba
+    monkeypatch.setattr(type(est.net_), "predict_proba",
+                        lambda self, Z: calls.append(len(Z)) or orig(self, Z))  # fmt: skip
+    assert np.array_equal(est.predict_proba(X[:1]), fast) and calls == []  # no DataLoader
+    monkeypatch.setattr(_torch_base, "SMALL_BATCH", 0)  # force skorch's path
+    slow = est.predict_proba(X[:1])
+    assert calls == [1]
+    np.testing.assert_allclose(fast, slow, rtol=1e-6, atol=1e-7)
+    assert est.net_.module_.training is False
+
+
+def test_dnn_regressor_small_batch_path_equals_skorch(monkeypatch):
+    from assemblykit.models import _torch_base
+
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((30, 3, 10)).astype(np.float32)
+    Y = np.stack([X[:, 0].mean(1), X[:, 1].mean(1)], axis=1)
+    est = MODELS.create("dnn-regression", max_epochs=3, random_state=0, device="cpu").fit(X, Y)
+    fast = est.predict(X[:2])
+    monkeypatch.setattr(_torch_base, "SMALL_BATCH", 0)
+    np.testing.assert_allclose(fast, est.predict(X[:2]), rtol=1e-6, atol=1e-7)
+    assert fast.shape == (2, 2)

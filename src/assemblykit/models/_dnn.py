@@ -60,6 +60,7 @@ from assemblykit.models._torch_base import (
     check_series,
     count_parameters,
     int_tuple,
+    net_outputs,
     one_of,
     probability,
     resolve_device,
@@ -428,7 +429,7 @@ class DNNRegressor(RegressorMixin, BaseEstimator):
         """Predicted targets, ``(n, d)`` (``(n,)`` when fitted on a 1-D ``y``)."""
         check_is_fitted(self, "net_")
         X = self._check_X(X)
-        pred = self.net_.predict(X).astype(np.float64)
+        pred = net_outputs(self.net_, X).astype(np.float64)
         return pred[:, 0] if getattr(self, "_y_1d", False) else pred
 
     def loss(self, X: Any, y: Any) -> float:

@@ -270,6 +270,32 @@ def _describe(check: Callable[[Any], bool]) -> str:
     return check.__doc__ or check.__name__.replace("_", " ")
 
 
+#: Inputs of at most this many samples skip skorch's DataLoader (:func:`net_outputs`).
+SMALL_BATCH = 64
+
+
+def net_outputs(net: Any, X: np.ndarray) -> np.ndarray:
+    """``net.predict_proba(X)`` (the module's first output after skorch's predict
+    non-linearity), computed without a DataLoader when ``X`` holds at most
+    :data:`SMALL_BATCH` samples.
+
+    The closed loops predict one window per control cycle; skorch builds a Dataset and a
+    DataLoader for every call, which cost about 1 ms per window against 0.2 ms for the
+    network itself (``benchmarks/control_latency.py``). The small-batch path runs the same
+    module in eval mode on the same float32 batch (one batch, as skorch's own iterator
+    would make it for so few samples), so the outputs are the same.
+    """
+    if len(X) > SMALL_BATCH or not isinstance(X, np.ndarray):
+        return net.predict_proba(X)
+    net.check_is_fitted()
+    nonlin = net._get_predict_nonlinearity()
+    with torch.inference_mode():
+        net._set_training(False)
+        out = net.infer(torch.from_numpy(np.ascontiguousarray(X)))
+        out = out[0] if isinstance(out, tuple) else out
+        return nonlin(out).detach().cpu().numpy()
+
+
 def check_params(estimator: BaseEstimator, rules: dict[str, Callable[[Any], bool]]) -> None:
     """Raise :class:`ConfigError` naming the first parameter that breaks its rule."""
     params = estimator.get_params(deep=False)
@@ -572,7 +598,7 @@ class SeriesNetClassifier(ClassifierMixin, BaseEstimator):
         """Class probabilities ``(n, K)`` in the order of ``classes_``."""
         check_is_fitted(self, "net_")
         X = self._check_X(X)
-        return self.net_.predict_proba(X).astype(np.float64)
+        return net_outputs(self.net_, X).astype(np.float64)
 
     def predict(self, X: Any) -> np.ndarray:
         """Predicted class labels ``(n,)``."""
