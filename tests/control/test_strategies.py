@@ -152,3 +152,61 @@ def test_a_force_above_the_backoff_lifts_instead_of_moving():
     obs["wrench"][2] = 30.0
     a = strat.select_action(obs)
     assert np.hypot(*a.move_mm[:2]) > 0  # below it the spiral goes on
+
+
+@pytest.mark.parametrize("cls", [StraightDescent, SpiralSearch])
+def test_the_following_error_gate_keeps_the_force_loop_stable_under_actuator_lag(cls):
+    from assemblykit.control.faults import FaultyRobot, make_fault
+
+    def run(max_following_mm):
+        robot = FakeRobot(start_mm=(3.0, 0.0, 1.0))  # outside the capture: a press on the plate
+        faulty = FaultyRobot(robot, make_fault("actuator-lag", 1.0, 0))  # 100 ms = 5 cycles
+        strat = cls(max_following_mm=max_following_mm)
+        res = run_strategy(faulty, strat, limits=SafetyLimits(), time_limit_s=3.0)
+        return res, faulty.audit.peak_force, strat
+
+    res, peak, strat = run(0.15)
+    # at most 0.15 mm of unexecuted downward motion on a 20 N/mm contact: <= 3 N overshoot
+    assert res.status == "time_limit" and peak <= 33.5 and strat.n_gated > 0
+    res, peak, strat = run(None)  # without the gate the 30 N loop swings up to the stop
+    assert res.status == "safety" and peak > 36.0 and strat.n_gated == 0
+
+
+def test_the_following_error_gate_leaves_an_unlagged_press_alone():
+    robot = FakeRobot(start_mm=(3.0, 0.0, 1.0))
+    strat = StraightDescent()
+    res = run_strategy(robot, strat, limits=SafetyLimits(), time_limit_s=2.0, record=True)
+    assert strat.n_gated == 0 and res.peak_force == pytest.approx(30.0, abs=1.0)
+    # cmd_z is the integral of every command: the fake arm's target is exactly that
+    assert strat.cmd_z == pytest.approx(robot.cmd[2], abs=1e-9)
+
+
+@pytest.mark.parametrize("bad", [{"max_following_mm": 0.0}, {"arm_compliance_mm_per_n": -1.0},
+                                 {"arm_compliance_mm_per_n": float("nan")},
+                                 {"max_lateral_force_n": 0.0}, {"max_yield_mm": -0.1}])  # fmt: skip
+def test_bad_gate_parameters_are_refused(bad):
+    from assemblykit.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        SpiralSearch(**bad)
+
+
+def test_a_lateral_jam_yields_along_the_push_instead_of_searching_on():
+    strat = SpiralSearch(max_lateral_force_n=20.0)
+    strat.phase, strat.contact_z = "search", 0.0
+    obs = {"pose": np.zeros(6), "wrench": np.array([0.0, 16.0, 30.0, 0, 0, 0]), "history": None,
+           "channel_names": (), "time": 0.0}  # fmt: skip
+    sliding = strat.select_action(obs).move_mm  # 16 N of friction: the spiral goes on
+    assert strat.n_yields == 0 and np.hypot(*sliding[:2]) > 0
+    obs["wrench"][:2] = [-15.0, 20.0]  # 25 N: caught on an edge
+    a = strat.select_action(obs)
+    # the XY target yields along the push by (25 - 10) N * 0.05 mm/N = 0.75 mm, capped at 0.5
+    np.testing.assert_allclose(a.move_mm[:2], [-0.3, 0.4], atol=1e-12)
+    assert strat.n_yields == 1
+    obs["wrench"][:3] = [-18.0, 24.0, 30.0]  # |F| 43.3 N > backoff: lift and yield together
+    a = strat.select_action(obs)
+    np.testing.assert_allclose(a.move_mm, [-0.3, 0.4, strat.max_dz_mm], atol=1e-12)
+    off = SpiralSearch(max_lateral_force_n=None)
+    off.phase, off.contact_z = "search", 0.0
+    obs["wrench"][:3] = [-15.0, 20.0, 30.0]
+    assert np.hypot(*off.select_action(obs).move_mm[:2]) < 0.2 and off.n_yields == 0

@@ -29,6 +29,13 @@ The peg strategies share one phase machine (:class:`ForceSearch`):
 
 A trial succeeds when the TCP is ``target_depth_mm`` below the surface (in any phase).
 
+Two guards of our own keep the force loop away from the safety layer's limit (both in
+:meth:`ForceSearch.select_action`, for every phase): a **following-error gate** shortens
+downward commands while the arm has not yet executed the previous ones (a late command
+stream made the 30 N loop oscillate up to the 40 N stop), and a **lateral yield** gives
+the XY target way when the peg is caught on an edge (a lateral spring of 24-30 N, not
+``Fz``, carried ``|F|`` to the limit without any fault).
+
 Search moves
 ------------
 - :class:`SearchAndInsert` (learned): a classifier's error area gives the direction
@@ -163,6 +170,32 @@ class ForceSearch:
         strategy searches: a move whose target lies outside is shortened to the region's
         edge. The hole lies within the part's placement tolerance, so a model that points
         further away is wrong; the safety layer's workspace limit stays the last line.
+    max_following_mm : float or None, default 0.15
+        Following-error gate (our addition): while touching (``Fz >= approach_slow_n``), a
+        downward command is shortened so that the downward motion commanded but not yet
+        executed stays within this bound; None turns the gate off. What is executed is
+        read from the measured pose: under a press the TCP sits ``Fz *
+        arm_compliance_mm_per_n`` above the arm's target, so ``z - Fz * compliance`` is
+        the target the arm has reached and the strategy's own integral of its z commands
+        (``cmd_z``) is the target it asked for. Without it a late command stream (100 ms of
+        actuator lag is five 20 ms cycles) makes the 30 N force loop unstable: the force
+        swung 22-36 N and single samples passed the 40 N limit (``assemblykit faults``). The
+        gate also skips the downward steps that one-sample contact chatter (a 30 N press
+        reading 4 N) asked for. In the unfaulted loop the commanded-but-unexecuted motion
+        in contact is within about 0.1 mm, below the bound.
+    arm_compliance_mm_per_n : float, default 0.05
+        The arm's Cartesian compliance (the twin's impedance: 20 N/mm); for a stiff
+        position-controlled arm set it to the measured deflection per newton.
+    max_lateral_force_n : float or None, default 20
+        Lateral yield (our addition): a cycle that starts with ``|(Fx, Fy)|`` above this
+        makes no search move; instead the XY target yields along the contact's push by
+        ``(|Fxy| - max_lateral_force_n / 2) * arm_compliance_mm_per_n`` (at most
+        ``max_yield_mm``), which releases most of the arm's lateral spring. Sliding on the
+        plate under 30 N costs 4.5-10.5 N of friction on the twin (friction 0.15-0.35), a
+        peg caught on the hole's chamfer while the search drives on 24-30 N: that lateral
+        spring, not ``Fz``, took ``|F|`` to 38-40 N in ``assemblykit faults`` trials without
+        any fault (``Fz`` was 23 N). None turns it off.
+    max_yield_mm : float, default 0.5
     """
 
     name = "force-search"
@@ -185,6 +218,10 @@ class ForceSearch:
         cycle_s: float = 0.02,
         search_region_mm: float = 25.0,
         backoff_force_n: float = 36.0,
+        max_following_mm: float | None = 0.15,
+        arm_compliance_mm_per_n: float = 0.05,
+        max_lateral_force_n: float | None = 20.0,
+        max_yield_mm: float = 0.5,
     ):
         _positive(
             type(self).__name__, contact_force_n=contact_force_n, search_region_mm=search_region_mm,
@@ -220,6 +257,26 @@ class ForceSearch:
         self.cycle_s = float(cycle_s)
         self.search_region_mm = float(search_region_mm)
         self.backoff_force_n = float(backoff_force_n)
+        if max_following_mm is not None:
+            _positive(type(self).__name__, max_following_mm=max_following_mm)
+        if isinstance(arm_compliance_mm_per_n, bool) or not (
+            isinstance(arm_compliance_mm_per_n, (int, float))
+            and math.isfinite(arm_compliance_mm_per_n)
+            and arm_compliance_mm_per_n >= 0
+        ):
+            raise ConfigError(
+                f"{type(self).__name__}: arm_compliance_mm_per_n must be a finite number >= 0, "
+                f"got {arm_compliance_mm_per_n!r}"
+            )
+        if max_lateral_force_n is not None:
+            _positive(type(self).__name__, max_lateral_force_n=max_lateral_force_n)
+        _positive(type(self).__name__, max_yield_mm=max_yield_mm)
+        self.max_lateral_force_n = (
+            None if max_lateral_force_n is None else float(max_lateral_force_n)
+        )
+        self.max_yield_mm = float(max_yield_mm)
+        self.max_following_mm = None if max_following_mm is None else float(max_following_mm)
+        self.arm_compliance_mm_per_n = float(arm_compliance_mm_per_n)
         self.reset()
 
     def reset(self) -> None:
@@ -229,6 +286,9 @@ class ForceSearch:
         self.insert_z: float | None = None
         self.n_drops = 0
         self.n_backoffs = 0
+        self.n_gated = 0  # cycles whose downward command the following-error gate shortened
+        self.n_yields = 0  # cycles of lateral yield (max_lateral_force_n)
+        self.cmd_z: float | None = None  # the strategy's own integral of its z commands
         self._reset_search()
 
     def _reset_search(self) -> None:
@@ -240,15 +300,21 @@ class ForceSearch:
 
     def select_action(self, obs: dict[str, Any]) -> Action:
         """The move for this cycle from the observation (see the module docstring)."""
+        if self.cmd_z is None:
+            self.cmd_z = float(obs["pose"][2])
         action = self._action(obs)
         if action.done:
             return action
+        give = self._lateral_yield(obs)
         if float(np.linalg.norm(np.asarray(obs["wrench"][:3], dtype=float))) > self.backoff_force_n:
-            if getattr(self, "cmd_z", None) is not None:  # the hop's own z integral
-                self.cmd_z += self.max_dz_mm - float(action.move_mm[2])
-            action.move_mm = np.array([0.0, 0.0, self.max_dz_mm])
+            xy = give if give is not None else np.zeros(2)
+            action.move_mm = np.array([xy[0], xy[1], self.max_dz_mm])
             self.n_backoffs += 1
+            self.cmd_z += self.max_dz_mm
             return action
+        if give is not None:
+            action.move_mm = np.array([give[0], give[1], float(action.move_mm[2])])
+            return self._finish(obs, action)
         # keep the XY target inside the search region (NaN passes on to the safety layer)
         xy = np.asarray(obs["pose"][:2], dtype=float)
         r = self.search_region_mm
@@ -256,7 +322,38 @@ class ForceSearch:
         target = np.clip(xy + move[:2], -r, r)
         inside = np.abs(xy) <= r  # already outside (a start error): only moves back count
         move[:2] = np.where(inside | (np.abs(target) < np.abs(xy)), target - xy, move[:2])
+        return self._finish(obs, action)
+
+    def _finish(self, obs: dict[str, Any], action: Action) -> Action:
+        self._gate(obs, action.move_mm)
+        if math.isfinite(float(action.move_mm[2])):
+            self.cmd_z += float(action.move_mm[2])
         return action
+
+    def _lateral_yield(self, obs: dict[str, Any]) -> np.ndarray | None:
+        """The XY move of a lateral yield (``max_lateral_force_n``), or None."""
+        if self.max_lateral_force_n is None:
+            return None
+        fxy = np.asarray(obs["wrench"][:2], dtype=float)
+        n = float(np.hypot(fxy[0], fxy[1]))
+        if not n > self.max_lateral_force_n:  # NaN: the safety layer's
+            return None
+        self.n_yields += 1
+        give = min(self.max_yield_mm, (n - 0.5 * self.max_lateral_force_n) * self.arm_compliance_mm_per_n)
+        return fxy / n * give
+
+    def _gate(self, obs: dict[str, Any], move: np.ndarray) -> None:
+        """The following-error gate (``max_following_mm``) on ``move`` (in place)."""
+        fz = float(obs["wrench"][2])
+        dz = float(move[2])
+        if self.max_following_mm is None or not dz < 0 or not fz >= self.approach_slow_n:
+            return  # NaN commands pass on to the safety layer
+        reached = float(obs["pose"][2]) - fz * self.arm_compliance_mm_per_n
+        in_flight = reached - float(self.cmd_z)  # > 0: downward motion not yet executed
+        allowed = max(0.0, self.max_following_mm - in_flight)
+        if -dz > allowed:
+            move[2] = -allowed
+            self.n_gated += 1
 
     def _action(self, obs: dict[str, Any]) -> Action:
         z = float(obs["pose"][2])
@@ -477,20 +574,14 @@ class SearchAndHop(SearchAndInsert):
         super()._reset_search()
         self.stage = "settle"
         self.count = 0
-        self.cmd_z: float | None = None  # the strategy's own integral of its z commands
         self.pending = np.zeros(2)
         self.hop = self.hop_mm
         self.last_dir: np.ndarray | None = None
         self.hops = 0
 
     def _action(self, obs: dict[str, Any]) -> Action:
-        if self.cmd_z is None:
-            self.cmd_z = float(obs["pose"][2])
         action = self._hop_action(obs) if self.phase == "search" else None
-        if action is None:
-            action = super()._action(obs)
-        self.cmd_z += float(action.move_mm[2])
-        return action
+        return action if action is not None else super()._action(obs)
 
     def search_move(self, obs: dict[str, Any]) -> np.ndarray:
         """Fine stage: slide the spiral up to ``fine_max_radius_mm``, then predict again."""
