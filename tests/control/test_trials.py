@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from assemblykit.control._cli import app
-from assemblykit.control.trials import btb_mating, wilson_interval
+from assemblykit.control.trials import wilson_interval
 
 
 def test_wilson_interval_matches_published_values():
@@ -56,39 +56,30 @@ def test_learned_strategy_without_model_is_a_clear_error(tmp_path):
     assert res.exit_code == 2 and "need a model" in res.output
 
 
-class _Pusher:
-    """A BtB pusher that mates within the tolerance rectangle."""
-
-    def __init__(self, start):
-        self.config = SimpleNamespace(tolerance_x_mm=0.18, tolerance_y_mm=0.23)
-        self.offset_mm = np.asarray(start, dtype=float)
-        self.pushes, self.sim_seconds = 0, 0.0
-
-    def move_relative(self, d):
-        self.offset_mm = self.offset_mm + np.asarray(d)[:2]
-
-    def push(self):
-        self.pushes += 1
-        self.sim_seconds += 0.14
-        inside = abs(self.offset_mm[0]) <= 0.09 and abs(self.offset_mm[1]) <= 0.115
-        return SimpleNamespace(mated=inside, peak_force=35.0, series=np.zeros(50))
-
-
 class _Outside:
+    """A region 'classifier' that always says the plug is outside the tolerance."""
+
     def predict_window(self, x):
         return SimpleNamespace(label="outside")
 
 
-def test_btb_loop_corrects_an_offset_outside_the_tolerance():
-    p = _Pusher((-0.13, 0.0))  # outside in -x: the +x correction (2nd candidate) mates
-    out = btb_mating(p, _Outside())
-    assert out["success"] and out["pushes"] == 3 and out["safety_violations"] == 0
-    assert abs(p.offset_mm[0]) <= 0.09
+def test_assemble_btb_runs_the_strategies_on_the_twin_through_the_safety_layer(monkeypatch):
+    from assemblykit.control import trials
+    from assemblykit.sim.btb import BtbConfig
 
-
-def test_btb_loop_stops_on_a_push_above_the_force_limit():
-    p = _Pusher((0.2, 0.2))
-    p.push = lambda: SimpleNamespace(mated=False, peak_force=45.0, series=np.zeros(50))
-    out = btb_mating(p, _Outside(), max_force_n=40.0)
-    assert not out["success"] and out["safety_violations"] == 1
-    assert out["safety_events"][0]["value"] == 45.0
+    monkeypatch.setattr(trials, "_predictor", lambda model, backend: _Outside())
+    cfg = BtbConfig()
+    half_x = cfg.tolerance_x_mm / 2
+    params = {"scene": cfg.to_dict(), "model": "unused", "trial": 0, "seed": 0,
+              "max_force_n": 40.0, "start_mm": [-1.4 * half_x, 0.0]}  # fmt: skip
+    mating, blind = trials._btb_trial(params)
+    # outside in -x: blind mating fails; the loop's candidates (axes first) find the mate
+    assert blind["strategy"] == "btb-blind" and not blind["success"] and blind["pushes"] == 1
+    assert mating["strategy"] == "btb-mating" and mating["success"], mating["status"]
+    assert 2 <= mating["pushes"] <= 5 and mating["predicted"][0] == "outside"
+    assert abs(mating["final_offset_mm"][0]) <= half_x
+    for row in (mating, blind):  # the truth stays under the limit; no stop was needed
+        assert row["peak_force"] < 40.0 and sum(row["safety_counts"].values()) == 0
+    params["start_mm"] = [0.0, 0.0]  # aligned: both mate with one push
+    mating, blind = trials._btb_trial(params)
+    assert mating["success"] and blind["success"] and mating["pushes"] == blind["pushes"] == 1

@@ -11,7 +11,8 @@ show success vs time, peak-force histograms, example force traces and XY paths, 
 of one example trial rendered offscreen by MuJoCo (EGL when there is no display).
 
 ``assemblykit assemble btb`` runs :func:`run_btb_trials`: the seed-000 mating loop against
-blind mating at the nominal position.
+blind mating at the nominal position, both as registered strategies on the BtB twin through
+the Robot protocol and the safety layer (the loop ``faults`` injects into).
 
 Trials run in processes or on Ray through :func:`assemblykit.sim.record.run_episodes`;
 every trial is seeded from ``(seed, trial index)``, so results do not depend on where they
@@ -356,78 +357,43 @@ def _headline(summary: dict[str, dict[str, Any]], strategies: list[str]) -> dict
 
 
 # ---- BtB connector mating (seed 000 §4.6.2) ---------------------------------------------------
-# The strategies through the Robot protocol (faults runs) are in control/_btb_robot.py;
-# assemble btb runs the episode-level loop below on the pusher (results as before).
-
-
-def btb_mating(
-    pusher: Any, predictor: Any, *, max_force_n: float = 40.0, max_pushes: int = 9
-) -> dict[str, Any]:
-    """The seed-000 mating loop: probe push, force series, region, correcting offsets, mate.
-
-    The probe push at the current position is a full push with the force capped below
-    ``max_force_n`` (the twin's push stops one sensor period before the limit). If it
-    mated, done. Otherwise the predicted region gives the size of the correction (ring
-    radius x half-tolerance per axis); the direction is not observable from ``Fz`` alone,
-    so the candidate offsets around the probe point are tried in turn (axes first, then
-    diagonals) until a push mates, ``max_pushes`` is reached, or a push exceeds the force
-    limit (a safety event: stop).
-    """
-    events: list[dict[str, Any]] = []
-    peak = 0.0
-    t0 = time.perf_counter()
-    push = pusher.push()
-    peak = max(peak, push.peak_force)
-    label = predictor.predict_window(push.series[None].astype(np.float32)).label
-    labels = [label]
-    if push.peak_force > max_force_n:
-        events.append({"kind": "force", "value": push.peak_force, "limit": max_force_n})
-    mated = push.mated
-    for target in btb_candidates(pusher.offset_mm, label, pusher.config):
-        if mated or events or pusher.pushes >= max_pushes:
-            break
-        pusher.move_relative(target - pusher.offset_mm)
-        push = pusher.push()
-        peak = max(peak, push.peak_force)
-        labels.append(predictor.predict_window(push.series[None].astype(np.float32)).label)
-        if push.peak_force > max_force_n:
-            events.append({"kind": "force", "value": push.peak_force, "limit": max_force_n})
-        mated = push.mated
-    return {
-        "success": bool(mated and not events),
-        "pushes": pusher.pushes,
-        "sim_seconds": pusher.sim_seconds,
-        "wall_seconds": time.perf_counter() - t0,
-        "peak_force": float(peak),
-        "safety_violations": len(events),
-        "safety_events": events,
-        "predicted": labels,
-        "final_offset_mm": pusher.offset_mm.tolist(),
-    }
+#: Seconds per BtB trial (up to 9 pushes of ~0.18 s with retractions; one blind push).
+BTB_TIME_LIMIT_S = {"btb-mating": 2.5, "btb-blind": 0.5}
 
 
 def _btb_trial(params: dict[str, Any]) -> list[dict[str, Any]]:
-    from assemblykit.control.twin_robot import BtbTwinPusher
+    """Both BtB strategies on one start offset and one randomisation draw: the registered
+    strategies (:mod:`assemblykit.control._btb_robot`) on :class:`BtbTwinRobot` through the
+    safety layer, as every other closed loop and the ``faults`` runs; success needs the
+    strategy's mate and the plug truly on the seat."""
+    from assemblykit.control._btb_robot import BtbTwinRobot, btb_safety_limits
+    from assemblykit.registry import STRATEGIES
     from assemblykit.sim.btb import BtbConfig
 
     cfg = BtbConfig.from_dict(params["scene"])
+    limits = btb_safety_limits(params["max_force_n"])
     out = []
     for name in ("btb-mating", "btb-blind"):
-        rng = np.random.default_rng(np.random.SeedSequence([params["seed"], params["trial"], 7]))
-        pusher = BtbTwinPusher(cfg, rng, tuple(params["start_mm"]))
+        kw: dict[str, Any] = {"config": cfg}
         if name == "btb-mating":
-            pred = _predictor(params["model"], params.get("predictor", "auto"))
-            row = btb_mating(pusher, pred, max_force_n=params["max_force_n"])
-        else:
-            push = pusher.push()
-            bad = push.peak_force > params["max_force_n"]
-            row = {
-                "success": bool(push.mated and not bad), "pushes": 1, "sim_seconds": pusher.sim_seconds,
-                "peak_force": float(push.peak_force), "safety_violations": int(bad),
-                "safety_events": [{"kind": "force", "value": push.peak_force}] if bad else [],
-                "predicted": [], "final_offset_mm": pusher.offset_mm.tolist(),
-            }  # fmt: skip
-        row.update(strategy=name, trial=params["trial"], start_mm=list(params["start_mm"]))
+            kw["predictor"] = _predictor(params["model"], params.get("predictor", "auto"))
+        strategy = STRATEGIES.create(name, **kw)
+        rng = np.random.default_rng(np.random.SeedSequence([params["seed"], params["trial"], 7]))
+        tl = BTB_TIME_LIMIT_S[name]
+        twin = BtbTwinRobot(cfg, rng, tuple(params["start_mm"]), max_seconds=tl + 1.0)
+        t0 = time.perf_counter()
+        res = run_strategy(twin, strategy, limits=limits, time_limit_s=tl)
+        row = res.to_dict()
+        row.update(
+            strategy=name,
+            trial=params["trial"],
+            success=bool(res.success and twin.mated()),
+            pushes=strategy.pushes,
+            predicted=list(strategy.predicted),
+            start_mm=list(params["start_mm"]),
+            final_offset_mm=twin.true_offset_mm().tolist(),
+            wall_seconds=time.perf_counter() - t0,
+        )
         out.append(row)
     return out
 
@@ -485,8 +451,10 @@ def run_btb_trials(
     )
     rows = [r for trial in results for r in trial]
     write_csv(
-        run / "results.csv", [{k: v for k, v in r.items() if k != "safety_events"} for r in rows]
-    )
+        run / "results.csv",
+        [{k: v for k, v in r.items() if k not in ("safety_events", "trace", "latency_s")}
+         for r in rows],
+    )  # fmt: skip
     summary = {}
     for name in ("btb-mating", "btb-blind"):
         mine = [r for r in rows if r["strategy"] == name]
@@ -494,25 +462,29 @@ def run_btb_trials(
         summary[name] = {
             "trials": len(mine), "successes": len(ok), "success_rate": len(ok) / len(mine),
             "success_rate_ci95": wilson_interval(len(ok), len(mine)), "ci_method": "Wilson score",
-            "median_seconds": float(np.median([r["sim_seconds"] for r in ok])) if ok else None,
+            "median_seconds": float(np.median([r["seconds"] for r in ok])) if ok else None,
             "median_pushes": float(np.median([r["pushes"] for r in ok])) if ok else None,
             "peak_force_max": float(max(r["peak_force"] for r in mine)),
-            "safety_violations": int(sum(r["safety_violations"] for r in mine)),
+            **safety_counts(mine, max_force_n),
+            "status_counts": {k: sum(r["status"] == k for r in mine)
+                              for k in sorted({r["status"] for r in mine})},
         }  # fmt: skip
     doc = json_safe({
         "task": "btb", "model": str(model), "trials": trials, "seed": seed, "max_force_n": max_force_n,
-        "predictor": predictor,
+        "predictor": predictor, "safety_violations_definition": SAFETY_VIOLATIONS_DEFINITION,
         "ci_method": "Wilson score interval, 95 %", "strategies": summary,
         "wall_seconds": time.perf_counter() - t0, "run_dir": str(run),
         **_headline(summary, list(summary)),
     })  # fmt: skip
     write_json(run / "metrics.json", doc)
     rep = Report(f"assemble btb: {trials} trials, seed {seed}")
-    rep.text("Mating loop (probe push -> region -> correcting offsets -> mate, force capped under "
-             f"{max_force_n:g} N) vs blind mating at the start position; same start offsets "
-             "(uniform in ±1.5 x half-tolerance). 'median seconds' is simulated push time.")  # fmt: skip
-    rep.table(["strategy", "success rate", "95% CI (Wilson)", "median sim s", "median pushes", "peak |Fz| max [N]", "safety events"],
-              [[k, v["success_rate"], v["success_rate_ci95"], v["median_seconds"], v["median_pushes"], v["peak_force_max"], v["safety_violations"]] for k, v in summary.items()])  # fmt: skip
+    rep.text("Mating loop (probe push -> region -> correcting offsets -> mate) vs blind mating at "
+             "the start position, both through the safety layer (F/T stop 1.5 N under "
+             f"{max_force_n:g} N); same start offsets (uniform in ±1.5 x half-tolerance) and "
+             "randomisation draws. 'median sim s' is simulated time to the mate, retractions "
+             "included; over-force trials count the true force above the limit.")  # fmt: skip
+    rep.table(["strategy", "success rate", "95% CI (Wilson)", "median sim s", "median pushes", "peak |F| max [N]", "over-force trials", "safety stops"],
+              [[k, v["success_rate"], v["success_rate_ci95"], v["median_seconds"], v["median_pushes"], v["peak_force_max"], v["safety_violations"], v["safety_stops"]] for k, v in summary.items()])  # fmt: skip
     rep.figure(
         plot_peak_force(rows, list(summary), run / "peak_force.png", max_force_n),
         "peak push force per trial",

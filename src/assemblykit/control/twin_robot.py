@@ -18,9 +18,8 @@ hole's top centre (``PegConfig.hole_xyz_m``); the *actual* hole carries the epis
 random position error, and the peg its random grasp offset, so ``true_error_mm`` (peg axis
 minus hole centre) differs from the commanded start by both, as in the dataset's targets.
 
-The BtB connector twin has no lateral motion during a push (the offset is part of the
-scene), so its door is :class:`BtbTwinPusher`: one call = one push at an offset, the force
-series and the outcome.
+The BtB connector twin behind the same protocol is
+:class:`~assemblykit.control._btb_robot.BtbTwinRobot` (one 1 kHz sample per step).
 
 Private helpers of :mod:`assemblykit.sim.peg` (``_build_spec``, ``_draw``,
 ``_sensor_models``) are used so that the scene is the collection's, not a copy.
@@ -37,7 +36,7 @@ from assemblykit.control._gl import ensure_offscreen_gl
 from assemblykit.control.robot import history_window
 from assemblykit.errors import ConfigError
 
-__all__ = ["BtbTwinPusher", "PegTwinRobot", "ensure_offscreen_gl"]
+__all__ = ["PegTwinRobot", "ensure_offscreen_gl"]
 
 
 class PegTwinRobot:
@@ -258,41 +257,3 @@ class PegTwinRobot:
         cam.distance, cam.azimuth, cam.elevation = 0.18, 150.0, -12.0
         renderer.update_scene(self.data, camera=cam)
         return renderer.render()
-
-
-class BtbTwinPusher:
-    """The BtB connector twin as a pusher: one push at an offset from the aligned point G.
-
-    Parameters
-    ----------
-    config : BtbConfig
-    rng : numpy.random.Generator
-        Randomisation of every push (friction, stiffness, sensor errors).
-    start_offset_mm : (dx, dy)
-        The plug's actual offset from G before any correction [mm].
-    """
-
-    def __init__(self, config: Any, rng: np.random.Generator, start_offset_mm: tuple[float, float]):
-        from assemblykit.sim.btb import BtbConfig
-
-        if not isinstance(config, BtbConfig):
-            raise ConfigError(f"BtbTwinPusher needs a BtbConfig, got {type(config).__name__}")
-        self.config = config
-        self.rng = rng
-        self.offset_mm = np.asarray(start_offset_mm, dtype=float)
-        self.pushes = 0
-        self.sim_seconds = 0.0
-
-    def move_relative(self, delta_mm: Any) -> None:
-        self.offset_mm = self.offset_mm + np.asarray(delta_mm, dtype=float)[:2]
-
-    def push(self) -> Any:
-        """Push at the current offset (stop at the target force or before the force limit)."""
-        from assemblykit.sim.btb import push_once
-
-        push = push_once(
-            self.config, (float(self.offset_mm[0]), float(self.offset_mm[1])), self.rng
-        )
-        self.pushes += 1
-        self.sim_seconds += push.sim_time_s
-        return push
