@@ -149,3 +149,24 @@ def test_dnn_models_are_registered_with_their_kind():
     assert "dnn-classifier" in MODELS.list(kind="classifier")
     est = MODELS.create("dnn-regression", hidden_units="64-32")
     assert est.build_graph(20, 10, 2).backbone.layers[0].out_features == 64
+
+
+def test_train_cli_fits_a_peg_regressor_on_its_error_targets(peg_ds, tmp_path):
+    from typer.testing import CliRunner
+
+    from assemblykit.cli import app
+
+    path = tmp_path / "peg.h5"
+    peg_ds.save(path)
+    res = CliRunner().invoke(app, ["train", "--dataset", str(path), "--out", str(tmp_path / "m"),
+                                   "--model", SPEC.replace("max_epochs=80", "max_epochs=2")])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["kind"] == "regressor"
+    pred = Predictor.load(tmp_path / "m")  # the directory `assemble peg --model` runs
+    assert pred.kind == "regressor" and pred.target_names == tuple(peg_ds.target_names)
+    out = pred.predict_window(np.zeros((len(pred.channels), pred.window), np.float32))
+    assert out.error_mm.shape == (2,)
+    # a regressor on a dataset without error targets is refused, not fitted on class ids
+    res = CliRunner().invoke(app, ["train", "--dataset", "GunPoint", "--model", "dnn-regression",
+                                   "--out", str(tmp_path / "g")])  # fmt: skip
+    assert res.exit_code != 0 and "is a regressor" in res.output

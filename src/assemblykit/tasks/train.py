@@ -40,7 +40,17 @@ def train_model(
     from assemblykit.evaluate import classification_metrics
     from assemblykit.tasks.bench import make_estimator
 
+    from assemblykit.tasks.peg import _kind
+
     ds = load(dataset)
+    if ds.meta.get("task") == "peg-in-hole":
+        return _train_peg(ds, dataset, spec, out, seed=seed, quick=quick, device=device)
+    if _kind(spec) == "regressor":
+        raise DataError(
+            f"{spec!r} is a regressor; `train` fits it on the error targets of a peg dataset "
+            f"(`assemblykit simulate peg`), and {dataset!r} is not one (train a classifier "
+            "on its class labels instead)"
+        )
     if ds.y is None:
         raise DataError(f"dataset {dataset!r} has no class labels to train a classifier on")
     train, test = _parts(ds)
@@ -74,6 +84,30 @@ def train_model(
             mean_class_accuracy=m["mean_class_accuracy"],
         )
     write_json(out / "train.json", json_safe(summary))
+    return summary
+
+
+def _train_peg(ds: Any, dataset: str, spec: str, out: str | Path, *, seed: int, quick: bool,
+               device: str) -> dict[str, Any]:  # fmt: skip
+    """A peg dataset: the closed loop's predictor (seed 001's 20 ms windows of the hold,
+    every episode; a regressor on the error targets, a classifier on the error areas), the
+    directory ``assemble peg --model`` runs, as ``tune`` writes it."""
+    from assemblykit.tasks.peg import train_predictor
+
+    t0 = time.perf_counter()
+    pred = train_predictor(ds, spec, out, seed=seed, quick=quick, device=device)
+    summary = {
+        "dataset": dataset,
+        "spec": spec,
+        "seed": seed,
+        "quick": quick,
+        "kind": pred.kind,
+        "window": pred.window,
+        "channels": list(pred.channels),
+        "n_train_episodes": len(ds),
+        "fit_seconds": time.perf_counter() - t0,
+    }
+    write_json(Path(out) / "train.json", json_safe(summary))
     return summary
 
 
