@@ -167,7 +167,10 @@ def test_push_once_is_the_stepped_twin_and_stays_bit_identical():
     ):
         p = push_once(CFG, off, np.random.default_rng(seed))
         h = hashlib.sha256(p.readings.tobytes() + p.series.tobytes()).hexdigest()[:16]
-        assert (h, p.peak_force, p.mated, p.stopped) == (digest, peak, mated, "target")
+        assert (h, p.mated, p.stopped) == (digest, mated, "target")
+        # the true (unquantised) force moves in the last bits between MuJoCo releases
+        # (4.1.0: 29.98020601439904 for 29.980206014398927); the digitised readings do not
+        assert p.peak_force == pytest.approx(peak, rel=1e-9)
     # the twin alone, never moved: only the sensor noise and gravity (plug ~2 g)
     twin = BtbTwin(CFG, (0.0, 0.0), np.random.default_rng(0), duration_s=0.01)
     for _ in range(10):
