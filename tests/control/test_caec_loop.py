@@ -409,3 +409,92 @@ def test_trial_config_checks_itself_and_round_trips(tmp_path):
             CaecTrialConfig(**bad)
     with pytest.raises(ConfigError, match="max_rot_step_rad"):
         PoseSafetyLimits(max_rot_step_rad=0)
+
+
+def test_commands_stay_a_margin_inside_the_rotational_workspace():
+    lim = PoseSafetyLimits(workspace_mm=((-15, 15), (-15, 15), (-25, 15)), max_rotation_rad=0.2,
+                           rotation_margin_rad=0.01)  # fmt: skip
+    s = PoseSafeRobot(KinematicCaec(np.zeros(6)), lim)
+    for _ in range(15):  # 15 x 0.012 = 0.18 rad: inside 0.2 - 0.01
+        s.move_pose_relative([0, 0, 0, 0.012, 0, 0])
+        s.step(0.008)
+    s.move_pose_relative([0, 0, 0, 0.009, 0, 0])  # 0.189 rad
+    s.step(0.008)
+    with pytest.raises(SafetyError, match="margin"):
+        s.move_pose_relative([0, 0, 0, 0.002, 0, 0])  # 0.191 rad > 0.19
+    assert s.counts()["workspace"] == 1
+    assert s.rotation_target[0] == pytest.approx(0.189)
+    for bad in (0.2, -0.01):
+        with pytest.raises(ConfigError, match="rotation_margin_rad"):
+            PoseSafetyLimits(max_rotation_rad=0.2, rotation_margin_rad=bad)
+
+
+# ---- the twin without rendering: protective stop, calibration error ------------------------
+
+
+@pytest.fixture(scope="module")
+def caec_scene():
+    from assemblykit.sim.caec import CaecConfig, CaecScene
+
+    return CaecScene(CaecConfig.quick(height=32, width=32))
+
+
+def _press(robot, past_contact_cycles=40, cycles=120):
+    """Command the tool down 0.08 mm per 8 ms cycle to the contact (Fz > 1 N), then on for
+    ``past_contact_cycles`` more (3.2 mm into the 1500 N/m spring: about 5 N preload)."""
+    for _ in range(cycles):
+        robot.move_relative([0.0, 0.0, -0.08])
+        robot.step(0.008)
+        if robot.wrench()[2] > 1.0:
+            break
+    else:
+        raise AssertionError(f"the press never touched: {robot.wrench()[:3]}")
+    for _ in range(past_contact_cycles):
+        robot.move_relative([0.0, 0.0, -0.08])
+        robot.step(0.008)
+
+
+def test_a_protective_stop_during_a_press_releases_the_spring_preload(caec_scene):
+    """A blocked press (2 mm off the probes) loads the face through the impedance spring:
+    only dropping the motion keeps that preload pressing; the protective stop moves the
+    reference to the measured tool frame (not the face, which carries the in-grasp offset)
+    and the force goes."""
+
+    def pressed():
+        r = CaecTwinRobot(caec_scene, episode=6, render=False, calibration_error_mm=(2.0, 0.0))
+        _press(r)
+        r.move_relative([0.0, 0.0, -0.08])  # a move still in flight when the stop comes
+        return r
+
+    held = pressed()
+    held._rate[:], held._left = 0.0, 0  # motion dropped, the command held (the old stop)
+    held.step(0.1)
+    assert held.wrench()[2] > 4.0  # the spring still presses
+
+    r = pressed()
+    before = r.pose().copy()
+    r.protective_stop()
+    p_cmd, R_cmd = caec_scene.commanded_pose()
+    p_tool, R_tool = caec_scene.tool_pose()
+    p_face, _ = caec_scene.tcp_pose()
+    np.testing.assert_allclose(p_cmd, p_tool, atol=1e-6)  # anchored at the tool frame
+    np.testing.assert_allclose(R_cmd, R_tool, atol=1e-6)
+    assert np.linalg.norm(p_cmd - p_face) > 1e-4  # ... which is not the face
+    r.step(0.1)
+    assert np.linalg.norm(r.wrench()[:3]) < 0.5  # the preload is released
+    assert np.linalg.norm(r.pose()[:3] - before[:3]) < 0.3  # held where it stood, no lunge
+    r.move_relative([0.0, 0.0, 1.0])  # the retraction then lifts from there at once (from
+    r.step(0.1)  # the held command, 3 mm below, a 1 mm lift would leave it pressing)
+    assert r.pose()[2] > before[2] + 0.3
+
+
+def test_calibration_error_moves_the_true_start_not_the_belief(caec_scene):
+    # episode 7 starts clear of the probes (no contact force moves the face)
+    a = CaecTwinRobot(caec_scene, episode=7, render=False)
+    pose_a, touch_a = a.pose(), np.linalg.norm(a.contact_force())  # (the scene is shared)
+    b = CaecTwinRobot(caec_scene, episode=7, render=False, calibration_error_mm=(1.0, -0.5))
+    assert touch_a == 0 and np.linalg.norm(b.contact_force()) == 0
+    np.testing.assert_allclose(b.start_deviation - a.start_deviation, [1.0, -0.5, 0, 0, 0, 0], atol=0.02)  # fmt: skip
+    np.testing.assert_allclose(b.pose(), pose_a, atol=0.02)  # believed at the target
+    with pytest.raises(ConfigError, match="calibration_error_mm"):
+        CaecTwinRobot(caec_scene, episode=7, render=False, calibration_error_mm=(np.nan, 0.0))

@@ -514,3 +514,259 @@ def test_faults_cli_runs_the_btb_loop_under_faults(tmp_path, tiny_btb_classifier
     assert (next((tmp_path / "faults-btb-mating").iterdir()) / "degradation.png").is_file()
     bad = CliRunner().invoke(app, ["faults", "--strategy", "btb-mating", "--trials", "1"])
     assert bad.exit_code == 2 and "needs --model" in bad.output
+
+
+# ---- the CAEC twin (6-DoF moves, the 18-channel observation, the servo model) ----------------
+
+
+class _Caec6:
+    """A 6-DoF kinematic robot: the pose is the command (x, y, z [mm], rotation vector),
+    no contact; ``observation()`` is a fixed random (18, 8, 8) stack."""
+
+    sample_rate = 500.0
+    channel_names = ("fx", "fy", "fz", "mx", "my", "mz")
+
+    def __init__(self):
+        self.t = 0.0
+        self.p = np.zeros(6)
+        self.obs = np.random.default_rng(0).integers(1, 256, size=(18, 8, 8), dtype=np.uint8)
+        self.stops = 0
+
+    def pose(self):
+        return self.p.copy()
+
+    def wrench(self):
+        return np.zeros(6)
+
+    def joint_torques(self):
+        return np.zeros(6), np.zeros(6)
+
+    def history(self, n):
+        return np.zeros((6, n))
+
+    def time(self):
+        return self.t
+
+    def sensor_time(self):
+        return self.t
+
+    def step(self, s):
+        self.t += s
+
+    def move_relative(self, d):
+        self.p[:3] += d
+
+    def move_pose_relative(self, d):
+        self.p += d  # small rotations: the rotation vectors add
+
+    def protective_stop(self):
+        self.stops += 1
+
+    def observation(self):
+        return self.obs.copy()
+
+    def true_deviation(self):
+        return np.zeros(6)
+
+
+def test_6dof_moves_take_the_lag_path_and_the_audit_checks_rotation():
+    from assemblykit.control._caec_robot import PoseSafetyLimits
+
+    lim = PoseSafetyLimits(max_rotation_rad=0.2)
+    inner = _Caec6()
+    faulty = FaultyRobot(inner, make_fault("actuator-lag", 1.0, 0, scene="caec"), lim)
+    faulty.move_pose_relative([0.0, 0.0, -0.05, 0.01, 0.0, 0.0])
+    faulty.step(0.098)
+    assert inner.p[3] == 0.0  # 100 ms late
+    faulty.step(0.004)
+    np.testing.assert_allclose(inner.p, [0, 0, -0.05, 0.01, 0, 0])
+    assert faulty.audit.total == 0
+    faulty.move_pose_relative([0.0, 0.0, 0.0, 0.15, 0.0, 0.0])  # 0.15 rad > max_rot_step_rad
+    faulty.protective_stop()  # dropped: it never reaches the twin
+    faulty.step(0.2)
+    assert inner.p[3] == pytest.approx(0.01) and inner.stops == 1
+    faulty.move_pose_relative([0.0, 0.0, 0.0, 0.15, 0.0, 0.0])  # after the stop: straight through
+    assert faulty.audit.violations["step"] == 1 and faulty.audit.first[0]["value"] == pytest.approx(0.15)  # fmt: skip
+    faulty.move_pose_relative([0.0, 0.0, 0.0, 0.05, 0.0, 0.0])  # true orientation 0.21 rad
+    faulty.step(0.004)
+    assert faulty.audit.violations["workspace"] == 2  # two ticks past 0.2 rad
+    with pytest.raises(ConfigError, match="6 values"):
+        faulty.move_pose_relative([0.0, 0.0, 0.1])
+
+
+def test_camera_faults_hit_only_the_current_camera_pair_of_the_caec_observation():
+    from assemblykit.sim.caec import image_layout
+
+    names = image_layout()
+    cur = [i for i, n in enumerate(names) if n.startswith("cur/cam_")]
+    rest = [i for i in range(18) if i not in cur]
+    assert len(cur) == 6
+    inner = _Caec6()
+    for name in ("spike", "occlusion", "darkness"):  # level 0 / a non-camera fault: untouched
+        np.testing.assert_array_equal(FaultyRobot(inner, make_fault(name, 0.0 if name != "spike" else 1.0, 1, scene="caec")).observation(), inner.obs)  # fmt: skip
+    occ = FaultyRobot(inner, make_fault("occlusion", 0.25, 1, scene="caec")).observation()
+    black = np.all(occ[cur] == 0, axis=0)
+    assert black.mean() == pytest.approx(0.25, abs=0.02)  # a quarter of the current images
+    np.testing.assert_array_equal(occ[rest], inner.obs[rest])  # reference and tactile clean
+    dark = FaultyRobot(inner, make_fault("darkness", 1.0, 1, scene="caec")).observation()
+    assert not dark[cur].any()
+    np.testing.assert_array_equal(dark[rest], inner.obs[rest])
+    assert FAULTS["occlusion"].applies("caec", learned=True, images=True)
+    assert not FAULTS["darkness"].applies("caec", learned=False, images=False)
+    assert FAULTS["calibration-drift"].applies("caec", learned=False, images=False)
+
+
+def test_time_dependent_faults_count_from_the_trial_start():
+    from assemblykit.control.faults import Sample
+
+    def sample(t):
+        return Sample(t, np.array([0.0, 0.0, 3.0, 0, 0, 0]), np.zeros(6), np.zeros(6), np.zeros(6))
+
+    drift = make_fault("bias-drift", 1.0, 0, scene="caec")
+    drift.t0 = 0.88
+    assert np.array_equal(drift.sample(sample(0.88), sample(0.878)).wrench, sample(0).wrench)
+    w = drift.sample(sample(1.88), sample(1.878)).wrench
+    assert np.linalg.norm(w[:3] - [0, 0, 3.0]) == pytest.approx(2.0)  # 1 s after t0: 2 N
+    stuck = make_fault("stuck", 1.0, 0, scene="caec")
+    stuck.t0 = 10.0
+    late = sample(10.0 + stuck.onset - 0.01)
+    assert stuck.sample(late.copy(), late) is not None and stuck.value is None  # not yet
+    stuck.sample(sample(10.0 + stuck.onset + 0.01), sample(10.0))
+    assert stuck.value is not None
+
+
+def test_the_servo_model_wrapper_faults_the_deviation_not_the_state():
+    from assemblykit.control.caec import CaecAssembly, run_caec_strategy
+    from assemblykit.control.faults import FaultyServoModel
+
+    class _Model:
+        n_outputs_ = 6
+
+        def predict_step(self, obs, state):
+            return np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]), "state"
+
+    m = _Model()
+    pred, state = FaultyServoModel(m, make_fault("nan-model", 1.0, 0)).predict_step(None, None)
+    assert np.isnan(pred).all() and pred.shape == (6,) and state == "state"
+    pred, _ = FaultyServoModel(m, make_fault("nan-model", 0.0, 0)).predict_step(None, None)
+    np.testing.assert_array_equal(pred, [0.1, 0, 0, 0, 0, 0])
+    junk = FaultyServoModel(m, make_fault("garbage-model", 1.0, 0))
+    pred, state = junk.predict_step(None, None)
+    assert np.all(np.abs(pred) <= 30.0) and np.abs(pred).max() > 1.0 and state == "state"
+    assert junk.n_outputs_ == 6  # other attributes pass through
+    # an always-NaN model on the loop: a non-finite safe stop, nothing reaches the twin
+    inner = _Caec6()
+    fault = make_fault("nan-model", 1.0, 0, scene="caec")
+    faulty = FaultyRobot(inner, fault)
+    res = run_caec_strategy(faulty, CaecAssembly(FaultyServoModel(m, fault)), time_limit_s=2.0)
+    assert res.status == "safety" and res.safety_counts["non_finite"] == 1
+    assert faulty.audit.total == 0 and inner.stops == 1 and fault.must_stop()
+
+
+def test_faults_cli_runs_the_caec_calibration_only_loop_on_the_twin(tmp_path):
+    """caec-calibration-only through PoseSafeRobot -> FaultyRobot -> CaecTwinRobot: the
+    unfaulted trial mates, a 2 mm calibration drift cannot (the spiral covers 0.4 mm), a
+    total F/T dropout ends in the watchdog's stop; the true limits hold throughout."""
+    from assemblykit.cli import app
+
+    res = CliRunner().invoke(
+        app,
+        ["faults", "--strategy", "caec-calibration-only", "--trials", "1", "--levels", "0,1",
+         "--fault", "dropout", "--fault", "calibration-drift", "--fault", "occlusion",
+         "--fault", "nan-model", "--time-limit", "4", "--workers", "1", "--json",
+         "--out", str(tmp_path)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert doc["task"] == "caec" and doc["faults"] == ["dropout", "calibration-drift"]
+    assert doc["skipped_faults"] == ["occlusion", "nan-model"]
+    assert doc["safety_limits"]["max_rotation_rad"] == 0.2 and doc["time_limit_s"] == 4.0
+    r = doc["results"]
+    assert r["dropout"]["0"]["success_rate"] == 1.0  # the shared unfaulted point
+    assert r["dropout"]["1"]["safe_stops_by_kind"] == {"stale_sensor": 1} and r["dropout"]["1"]["safe_stop_ok"]  # fmt: skip
+    assert r["calibration-drift"]["1"]["success_rate"] == 0.0
+    assert doc["safety_violations"] == 0 and doc["safe_stops_required_ok"] is True
+    for cells in r.values():
+        for c in cells.values():
+            assert c["trials"] == 1 and c["true_peak_force_max"] < 40.0
+    assert (next((tmp_path / "faults-caec-calibration-only").iterdir()) / "degradation.png").is_file()  # fmt: skip
+    bad = CliRunner().invoke(app, ["faults", "--strategy", "caec-servo", "--trials", "1"])
+    assert bad.exit_code == 2 and "needs --model" in bad.output
+    bad = CliRunner().invoke(app, ["faults", "--strategy", "caec-calibration-only", "--trials", "1", "--error-mm", "1"])  # fmt: skip
+    assert bad.exit_code == 2 and "--error-mm does not apply" in bad.output
+
+
+@pytest.fixture(scope="module")
+def tiny_caec_model(tmp_path_factory):
+    """A saved (meaningless) tiny HV-DSSN on random 32 px observations, with the quick
+    scene as its collection config: the CLI's --model for caec-servo."""
+    import torch
+
+    from assemblykit._io import write_json
+    from assemblykit.control.caec import MODEL_FILE
+    from assemblykit.models._hvdssn import save_hvdssn
+    from assemblykit.sim.caec import CaecConfig
+    from assemblykit.tasks.bench import make_estimator
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    X = rng.integers(0, 256, size=(6, 18, 32, 32), dtype=np.uint8)
+    y = rng.normal(size=(6, 6)).astype(np.float32)
+    est = make_estimator("hvdssn:config=tiny,max_epochs=1,batch_size=2", seed=0, quick=True, device="cpu")  # fmt: skip
+    est.fit(X, y, sequence_ids=np.repeat([0, 1], 3))
+    out = tmp_path_factory.mktemp("caecmodel") / "model"
+    save_hvdssn(est, out)
+    write_json(out / MODEL_FILE, {"spec": "hvdssn:config=tiny", "model": "hvdssn",
+                                  "dataset_config": CaecConfig.quick(height=32, width=32).to_dict()})  # fmt: skip
+    return out
+
+
+@pytest.mark.slow
+def test_faults_cli_runs_the_caec_servo_under_model_and_camera_faults(tmp_path, tiny_caec_model):
+    """caec-servo renders its observation through the camera fault and predicts through the
+    model fault: an always-NaN HV-DSSN is stopped at its first cycle; a black camera pair
+    and the meaningless model end without a true-limit violation."""
+    from assemblykit.cli import app
+
+    res = CliRunner().invoke(
+        app,
+        ["faults", "--strategy", "caec-servo", "--model", str(tiny_caec_model), "--trials", "1",
+         "--levels", "1", "--fault", "nan-model", "--fault", "darkness", "--time-limit", "0.5",
+         "--workers", "1", "--json", "--out", str(tmp_path)],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    assert doc["faults"] == ["nan-model", "darkness"] and doc["skipped_faults"] == []
+    nan = doc["results"]["nan-model"]["1"]
+    assert nan["safe_stops_by_kind"] == {"non_finite": 1} and nan["safe_stop_ok"]
+    assert doc["results"]["darkness"]["1"]["trials"] == 1
+    assert doc["safety_violations"] == 0
+
+
+def test_on_the_caec_twin_a_level_zero_fault_is_the_bare_twin_and_a_drift_is_seen():
+    """calibration-only on the CAEC twin (no rendering): through the injector at level 0 the
+    run is the bare twin's, sample for sample; under a bias drift the reading is the twin's
+    own wrench plus the drift since the trial start."""
+    from assemblykit.control.caec import CaecAssembly, CaecTwinRobot, run_caec_strategy
+    from assemblykit.sim.caec import CaecConfig, CaecScene
+
+    scene = CaecScene(CaecConfig.quick(height=32, width=32))
+
+    def run(fault=None):
+        twin = CaecTwinRobot(scene, episode=7, render=False)
+        robot = twin
+        if fault is not None:
+            fault.t0 = twin.sensor_time()
+            robot = FaultyRobot(twin, fault)
+        res = run_caec_strategy(robot, CaecAssembly(None, max_attempts=2), time_limit_s=1.5)
+        return res, twin.pose(), twin.wrench(), robot
+
+    bare, pose, wrench, _ = run()
+    same, pose0, wrench0, _ = run(make_fault("actuator-lag", 0.0, 0, scene="caec"))
+    assert same.to_dict() == bare.to_dict()
+    np.testing.assert_array_equal(pose0, pose)
+    np.testing.assert_array_equal(wrench0, wrench)
+    res, _, wrench1, faulty = run(make_fault("bias-drift", 1.0, 0, scene="caec"))
+    d = np.linalg.norm(faulty.wrench()[:3] - wrench1[:3])
+    assert d == pytest.approx(2.0 * (faulty.sensor_time() - faulty.fault.t0), rel=1e-9)
+    assert faulty.audit.total == 0

@@ -20,7 +20,10 @@ commanded translation exceeds ``max_step_mm`` (0.5 mm) or rotation ``max_rot_ste
 (0.1 rad) (seed 002 §4.4.3's per-cycle increments) or whose speed — the cycle's motion over
 ``cycle_s``, since the robot runs each move over one cycle — exceeds ``max_speed_mm_s``
 (10 mm/s) or ``max_rot_speed_rad_s`` (1.5 rad/s), and a commanded orientation more than
-``max_rotation_rad`` from the start one (the rotational workspace). A violation is recorded,
+``max_rotation_rad - rotation_margin_rad`` from the start one (the rotational workspace,
+kept ``rotation_margin_rad`` inside the limit the true orientation must respect: the
+impedance-controlled arm overshoots a command by a little, measured 1.7e-4 rad under a
+garbage model that drove the command to the boundary). A violation is recorded,
 the robot retracts and :class:`~assemblykit.errors.SafetyError` stops the trial, as in
 SafeRobot.
 
@@ -88,8 +91,11 @@ class PoseSafetyLimits(SafetyLimits):
     max_speed_mm_s, max_rot_speed_rad_s : float, default 10, 1.5
         Commanded speeds (a cycle's motion over ``cycle_s``).
     max_rotation_rad : float, default 0.2
-        Commanded orientation at most this far from the start one (about 11°; the start
+        The orientation at most this far from the start one (about 11°; the start
         disturbance is at most 3° per axis).
+    rotation_margin_rad : float, default 0.01
+        Commands stay this far inside ``max_rotation_rad`` (room for the arm's tracking
+        overshoot; the true orientation is what must stay within the limit).
     cycle_s : float, default 0.008
         The control period over which the robot runs each move.
     """
@@ -99,6 +105,7 @@ class PoseSafetyLimits(SafetyLimits):
     max_speed_mm_s: float = 10.0
     max_rot_speed_rad_s: float = 1.5
     max_rotation_rad: float = 0.2
+    rotation_margin_rad: float = 0.01
     cycle_s: float = CYCLE_S
 
     def __post_init__(self) -> None:
@@ -108,6 +115,10 @@ class PoseSafetyLimits(SafetyLimits):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):  # fmt: skip
                 raise ConfigError(f"PoseSafetyLimits.{name} must be a finite number > 0, got {v!r}")
             setattr(self, name, float(v))
+        m = self.rotation_margin_rad
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0 <= m < self.max_rotation_rad:  # fmt: skip
+            raise ConfigError(f"PoseSafetyLimits.rotation_margin_rad must be in [0, max_rotation_rad), got {m!r}")  # fmt: skip
+        self.rotation_margin_rad = float(m)
 
 
 class PoseSafeRobot(SafeRobot):
@@ -183,8 +194,9 @@ class PoseSafeRobot(SafeRobot):
                 )  # fmt: skip
         rot = self._rot * Rotation.from_rotvec(d[3:])
         tilt = float((self._rot0.inv() * rot).magnitude())
-        if tilt > lim.max_rotation_rad:
-            self._violate("workspace", tilt, lim.max_rotation_rad, f"commanded orientation {tilt:.4f} rad from the start exceeds {lim.max_rotation_rad} rad")  # fmt: skip
+        bound = lim.max_rotation_rad - lim.rotation_margin_rad
+        if tilt > bound:
+            self._violate("workspace", tilt, bound, f"commanded orientation {tilt:.4f} rad from the start exceeds {bound:g} rad (max_rotation_rad={lim.max_rotation_rad} less the {lim.rotation_margin_rad:g} rad margin)")  # fmt: skip
         self.robot.move_pose_relative(d)
         self._target, self._rot = new, rot
         self._cycle_p, self._cycle_r = cyc_p, cyc_r
@@ -213,6 +225,12 @@ class CaecTwinRobot(TwinSensors):
     settle_s : float, default 0.3
         Rest at the start pose after the descent.
     history_samples : int, default 512
+    calibration_error_mm : (float, float), default (0, 0)
+        An extra placement error [mm] (x, y, world axes) added to the episode's start
+        position: the cell's calibration of the receptacle is off by it (the fault
+        injector's calibration drift). The robot still believes the start is the target
+        and the reference is still taken at the true target, so the true deviation grows
+        by it while the believed frame stays.
 
     Attributes
     ----------
@@ -234,6 +252,7 @@ class CaecTwinRobot(TwinSensors):
         sample_rate: float = 500.0,
         settle_s: float = 0.3,
         history_samples: int = 512,
+        calibration_error_mm: tuple[float, float] = (0.0, 0.0),
     ):
         from collections import deque
 
@@ -241,6 +260,10 @@ class CaecTwinRobot(TwinSensors):
         from assemblykit.sim._ur5e import Q_HOME
         from assemblykit.sim.tactile import TaxelKalman, TaxelNoise
 
+        cal = np.asarray(calibration_error_mm, dtype=float).reshape(-1)
+        if cal.shape != (2,) or not np.isfinite(cal).all():
+            raise ConfigError(f"calibration_error_mm must be 2 finite numbers (x, y) [mm], got {calibration_error_mm!r}")  # fmt: skip
+        self.calibration_error_mm = cal
         self._sc = sc_mod
         self.scene = sc = scene
         self.config = cfg = scene.config
@@ -281,7 +304,8 @@ class CaecTwinRobot(TwinSensors):
         sc.set_grasp_offset(draw.grasp_kick)
         R = Rt @ sc_mod.rotmat_deg(draw.start_deg)
         R_tool = R @ off_R.T
-        p_cmd = pt + np.asarray(draw.start_mm) * 1e-3 - R_tool @ off_p
+        start = np.asarray(draw.start_mm, dtype=float) + np.array([*cal, 0.0])
+        p_cmd = pt + start * 1e-3 - R_tool @ off_p
         p_cmd[2] = max(p_cmd[2], p_ref[2] - cfg.press_mm * 1e-3)
         top = p_cmd + np.array([0.0, 0.0, cfg.approach_mm * 1e-3])
         sc.teleport_tcp(top, R_tool, q0=Q_HOME)  # tares the wrench in free air
@@ -319,8 +343,21 @@ class CaecTwinRobot(TwinSensors):
 
     def protective_stop(self) -> None:
         """Protective stop (called by the safety layer): the motion still in flight is
-        dropped and the arm holds its commanded pose, so the retraction that follows starts
-        here instead of first finishing the interrupted move toward the contact."""
+        dropped and the impedance reference moves to where the tool is, so the arm holds
+        there without a press's spring preload and the retraction starts from it.
+
+        The reference is the tool's nominal TCP (site ``tcp``, the frame
+        :meth:`~assemblykit.sim.caec.CaecScene.command_pose` commands and :meth:`pose`
+        reads), not the female's face (:meth:`~assemblykit.sim.caec.CaecScene.tcp_pose`,
+        in-grasp offset included): re-anchoring to the face would command the grasp
+        offset as a step. Kinematics are refreshed first (after ``mj_step`` the site
+        frames are one physics step old)."""
+        import mujoco
+
+        sc = self.scene
+        mujoco.mj_forward(sc.model, sc.data)
+        p, R = sc.tool_pose()
+        sc.command_pose(p, R)
         self._rate = np.zeros(6)
         self._left = 0
 

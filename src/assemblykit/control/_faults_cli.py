@@ -16,10 +16,13 @@ def faults(
         "--strategy",
         help="search-and-hop | search-and-insert | spiral | straight-descent (peg twin), "
         "iterative-alignment | calibration-only (mpcc twin), btb-mating | btb-blind (BtB "
-        "connector twin).",
+        "connector twin), caec-servo | caec-calibration-only (CAEC visuo-tactile twin).",
     ),
     model: str = typer.Option(
-        None, "--model", help="Predictor (peg, btb-mating) or aligner (mpcc) run directory."
+        None,
+        "--model",
+        help="Predictor (peg, btb-mating), aligner (mpcc) or train_caec_model (caec) run "
+        "directory.",
     ),
     trials: int = typer.Option(100, "--trials", help="Trials per fault and level."),
     fault: list[str] = typer.Option(
@@ -33,12 +36,13 @@ def faults(
         None,
         "--error-mm",
         help="Start errors uniform in ±this per axis [mm] (default: peg 20; btb ±1.5 x "
-        "half-tolerance).",
+        "half-tolerance; not for caec, whose starts are the collection's disturbance).",
     ),
     time_limit: float = typer.Option(
         None,
         "--time-limit",
-        help="Seconds per trial (default 15 peg, 60 mpcc, 2.5 btb-mating, 0.5 btb-blind).",
+        help="Seconds per trial (default 15 peg, 60 mpcc, 2.5 btb-mating, 0.5 btb-blind, "
+        "20 caec).",
     ),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),

@@ -37,6 +37,34 @@ The BtB connector twin (:class:`~assemblykit.control._btb_robot.BtbTwinRobot`, s
 ``btb-mating``, the model faults on its region classifier; it has no camera, and no
 calibration drift (a 2 mm drift against a ±0.09 mm tolerance is another task).
 
+The CAEC twin (:class:`~assemblykit.control._caec_robot.CaecTwinRobot`, scene ``caec``,
+strategies ``caec-servo`` and ``caec-calibration-only``, seed 002) runs through
+:class:`~assemblykit.control._caec_robot.PoseSafeRobot` (6-DoF moves) above the injector:
+
+- sensor faults (dropout, zeros, stuck, spike, bias drift) fault the **wrist F/T** — the
+  reading the press's force limit, its block test and the safety layer use. The taxel
+  array is a separate sensor on the fingers: an F/T fault does not touch it, so the
+  tactile half of :meth:`FaultyRobot.observation` and ``taxel_frames()`` pass through (a
+  common-mode fault of both sensors is out of scope, as for the force monitor). Onsets and
+  drifts count from the trial start (:attr:`Fault.t0`: the CAEC twin's clock starts at the
+  physics reset, 0.88 s before the trial with the default scene);
+- camera faults (occlusion, darkness) change the **current** camera pair of the learned
+  servo's 18-channel observation (channels ``cur/cam_*``); the reference pair and image,
+  taught once for the receptacle, are stored and stay clean;
+- calibration drift moves the receptacle's calibrated placement: the start position gets
+  ``level * 2 mm`` more error in the plate plane (``CaecTwinRobot(calibration_error_mm=)``)
+  while the believed frame and the reference stay (the servo sees the larger error, the
+  calibration-only press does not);
+- actuator lag delays the 6-DoF commands (``move_pose_relative``) like the 3-DoF ones;
+- model faults wrap the HV-DSSN's ``predict_step`` (:class:`FaultyServoModel`): NaN or a
+  garbage deviation (±30 mm, ±30°).
+
+The truth audit also checks the CAEC limits the injector knows from
+:class:`~assemblykit.control._caec_robot.PoseSafetyLimits`: a rotation command over
+``max_rot_step_rad`` is a ``step`` violation, the true tool orientation more than
+``max_rotation_rad`` from the start one a ``workspace`` violation. A CAEC trial succeeds
+only when the strategy reports a mate and the twin's ``mated()`` agrees at the end.
+
 Judged on the truth
 -------------------
 Every sensor tick the injector also audits the **true** twin (:class:`TruthAudit`): the
@@ -64,6 +92,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from assemblykit.control import _btb_robot  # noqa: F401  (registers the BtB strategies)
+from assemblykit.control import _caec_strategy  # noqa: F401  (registers the CAEC strategies)
 from assemblykit.control.robot import history_window
 from assemblykit.errors import ConfigError, UnknownNameError
 
@@ -73,6 +102,7 @@ __all__ = [
     "FaultyAligner",
     "FaultyPredictor",
     "FaultyRobot",
+    "FaultyServoModel",
     "TruthAudit",
     "faulty_predictor",
     "make_fault",
@@ -130,7 +160,13 @@ class Fault:
     level : float in [0, 1]
     rng : numpy.random.Generator
         The trial's fault generator.
-    scene : {"peg", "mpcc", "btb"}
+    scene : {"peg", "mpcc", "btb", "caec"}
+
+    Attributes
+    ----------
+    t0 : float
+        Sensor time of the trial start; time-dependent faults (stuck onset, bias drift)
+        count from it. 0 except on the CAEC twin (whose clock starts at the physics reset).
 
     Class attributes
     ----------------
@@ -143,7 +179,7 @@ class Fault:
 
     name: ClassVar[str] = "none"
     needs: ClassVar[str | None] = None
-    scenes: ClassVar[tuple[str, ...]] = ("peg", "mpcc", "btb")
+    scenes: ClassVar[tuple[str, ...]] = ("peg", "mpcc", "btb", "caec")
     #: The level from which no success is possible (the run must end in a safe stop).
     impossible_from: ClassVar[float | None] = None
 
@@ -154,6 +190,7 @@ class Fault:
         self.rng = rng
         self.scene = scene
         self.ft_index = np.arange(0)
+        self.t0 = 0.0
 
     # ---- hooks (identity) ----------------------------------------------------------------
     def sample(self, s: Sample, last: Sample) -> Sample | None:
@@ -171,7 +208,7 @@ class Fault:
         return 0.0
 
     def start_error(self, e: np.ndarray) -> np.ndarray:
-        """The MPCC start-pose (calibration) error the twin is built with [mm]."""
+        """The MPCC / CAEC start-pose (calibration) error (x, y) the twin is built with [mm]."""
         return e
 
     def prediction(self, pred: Any, kind: str, n_out: int) -> Any:
@@ -250,8 +287,9 @@ class ZeroFill(Dropout):
 
 @register_fault("stuck")
 class Stuck(Fault):
-    """The F/T sensor freezes: from an onset (uniform in 0.5-3 s; on the BtB twin, whose
-    pushes last 0.12 s, in 0.02-0.12 s: during the first push) it repeats one value.
+    """The F/T sensor freezes: from an onset (uniform in 0.5-3 s after :attr:`t0`; on the
+    BtB twin, whose pushes last 0.12 s, in 0.02-0.12 s: during the first push) it repeats
+    one value.
 
     It stays stuck for ``level * 10 s`` (``level = 1``: to the end); stamps stay fresh.
     """
@@ -266,7 +304,7 @@ class Stuck(Fault):
         self.value: np.ndarray | None = None
 
     def sample(self, s: Sample, last: Sample) -> Sample | None:
-        if self.level <= 0.0 or not self.onset <= s.t < self.until:
+        if self.level <= 0.0 or not self.onset <= s.t - self.t0 < self.until:
             return s
         if self.value is None:
             self.value = last.wrench.copy()
@@ -294,7 +332,8 @@ class Spike(Fault):
 
 @register_fault("bias-drift")
 class BiasDrift(Fault):
-    """The F/T force bias drifts linearly at ``level * 2 N/s`` in a random direction."""
+    """The F/T force bias drifts linearly at ``level * 2 N/s`` (from :attr:`t0`) in a random
+    direction."""
 
     rate_n_s = 2.0
 
@@ -307,7 +346,7 @@ class BiasDrift(Fault):
         if self.level <= 0.0:
             return s
         w = s.wrench.copy()
-        w[:3] += self.direction * (self.level * self.rate_n_s * max(0.0, s.t))
+        w[:3] += self.direction * (self.level * self.rate_n_s * max(0.0, s.t - self.t0))
         _ft(s, self.ft_index, w)
         return s
 
@@ -319,11 +358,13 @@ class CalibrationDrift(Fault):
     MPCC twin: the start pose (the calibrated placement) moves by it, so the true offset
     grows while the believed frame stays (seed 003's calibration error, made worse). Peg
     twin: the believed TCP pose is off by it in x, y and by ``level * 1 mm`` (random sign)
-    in z, so depth and contact height are misjudged. Not applied to the BtB twin (its
-    tolerance is ±0.09 mm: a 2 mm drift is no degradation but a different task).
+    in z, so depth and contact height are misjudged. CAEC twin: as MPCC, the start
+    position moves by it in x, y (the reference stays at the true target, the belief at
+    the start). Not applied to the BtB twin (its tolerance is ±0.09 mm: a 2 mm drift is no
+    degradation but a different task).
     """
 
-    scenes = ("peg", "mpcc")
+    scenes = ("peg", "mpcc", "caec")
     drift_mm = 2.0
     z_mm = 1.0
 
@@ -343,7 +384,7 @@ class CalibrationDrift(Fault):
         return q
 
     def start_error(self, e: np.ndarray) -> np.ndarray:
-        return e + self.bias[:2] if self.scene == "mpcc" else e
+        return e + self.bias[:2] if self.scene in ("mpcc", "caec") else e
 
 
 @register_fault("actuator-lag")
@@ -361,7 +402,7 @@ class Occlusion(Fault):
     """A black patch covers a fraction ``level`` of each camera image (random place)."""
 
     needs = "images"
-    scenes = ("mpcc",)
+    scenes = ("mpcc", "caec")
 
     def __init__(self, **kw: Any):
         super().__init__(**kw)
@@ -385,7 +426,7 @@ class Darkness(Fault):
     """The cell goes dark: image brightness scaled by ``1 - level`` (1 = black)."""
 
     needs = "images"
-    scenes = ("mpcc",)
+    scenes = ("mpcc", "caec")
 
     def images(self, img: np.ndarray) -> np.ndarray:
         if self.level <= 0.0:
@@ -410,8 +451,9 @@ class NanModel(Fault):
 class GarbageModel(Fault):
     """The model returns garbage (finite, meaningless) with probability ``level`` per call.
 
-    A regressor's error vector uniform in ±``garbage_mm`` (30 mm), a classifier's class
-    uniform, an aligner's normalised output uniform in [0, 1].
+    A regressor's error vector uniform in ±``garbage_mm`` (30 mm; the CAEC servo model's
+    deviation: ±30 mm and ±30°), a classifier's class uniform, an aligner's normalised
+    output uniform in [0, 1].
     """
 
     needs = "model"
@@ -440,7 +482,11 @@ class TruthAudit:
     ----------
     violations : dict kind -> count
         Sensor ticks with the true ``|F|`` above the limit, commands longer than the step
-        limit reaching the twin, ticks with the true TCP outside the workspace.
+        limit reaching the twin, ticks with the true TCP outside the workspace. With
+        ``max_rot_step_rad`` / ``max_rotation_rad`` (6-DoF robots, the CAEC twin's
+        :class:`~assemblykit.control._caec_robot.PoseSafetyLimits`) a command's rotation
+        over the first is a ``step`` violation, and a true orientation (the rotation
+        vector of ``pose()[3:6]``, from the start one) over the second a ``workspace`` one.
     peak_force : float
         Largest true ``|F|`` [N].
     first : list of dict
@@ -450,6 +496,8 @@ class TruthAudit:
     max_force_n: float
     max_step_mm: float
     workspace_mm: tuple[tuple[float, float], ...]
+    max_rot_step_rad: float | None = None
+    max_rotation_rad: float | None = None
     violations: dict[str, int] = field(
         default_factory=lambda: {"force": 0, "step": 0, "workspace": 0}
     )
@@ -466,15 +514,25 @@ class TruthAudit:
         self.peak_force = max(self.peak_force, f) if math.isfinite(f) else self.peak_force
         if f > self.max_force_n:
             self._add("force", t, f, self.max_force_n)
-        for v, (lo, hi) in zip(np.asarray(pos, dtype=float)[:3], self.workspace_mm, strict=True):
+        pos = np.asarray(pos, dtype=float).reshape(-1)
+        for v, (lo, hi) in zip(pos[:3], self.workspace_mm, strict=True):
             if not lo <= v <= hi:
                 self._add("workspace", t, float(v), hi if v > hi else lo)
-                break
+                return
+        if self.max_rotation_rad is not None and len(pos) >= 6:
+            tilt = float(np.linalg.norm(pos[3:6]))
+            if tilt > self.max_rotation_rad:
+                self._add("workspace", t, tilt, self.max_rotation_rad)
 
     def command(self, t: float, delta: np.ndarray) -> None:
-        n = float(np.linalg.norm(delta))
+        delta = np.asarray(delta, dtype=float).reshape(-1)
+        n = float(np.linalg.norm(delta[:3]))
         if n > self.max_step_mm:
             self._add("step", t, n, self.max_step_mm)
+        elif self.max_rot_step_rad is not None and len(delta) >= 6:
+            r = float(np.linalg.norm(delta[3:6]))
+            if r > self.max_rot_step_rad:
+                self._add("step", t, r, self.max_rot_step_rad)
 
     @property
     def total(self) -> int:
@@ -493,8 +551,11 @@ class FaultyRobot:
         The limits the truth is audited against (:attr:`audit`); default SafetyLimits().
 
     Everything the protocol reads comes from the delivered (faulted) samples; attributes
-    the protocol does not name (``reference``, ``turn_ring``, ``true_offset_mm`` ...) pass
-    through to the twin, :meth:`images` through the camera fault.
+    the protocol does not name (``reference``, ``turn_ring``, ``true_offset_mm``,
+    ``true_deviation``, ``mated``, ``contact_force``, ``taxel_frames`` ...) pass through to
+    the twin, :meth:`images` and the current camera pair of :meth:`observation` through
+    the camera fault. 6-DoF moves (:meth:`move_pose_relative`, the CAEC twin's) take the
+    same path as :meth:`move_relative`: audited when they reach the twin, late under lag.
     """
 
     def __init__(self, robot: Any, fault: Fault, limits: Any = None):
@@ -503,7 +564,11 @@ class FaultyRobot:
         self.robot = robot
         self.fault = fault
         lim = limits if limits is not None else SafetyLimits()
-        self.audit = TruthAudit(lim.max_force_n, lim.max_step_mm, tuple(lim.workspace_mm))
+        self.audit = TruthAudit(
+            lim.max_force_n, lim.max_step_mm, tuple(lim.workspace_mm),
+            max_rot_step_rad=getattr(lim, "max_rot_step_rad", None),
+            max_rotation_rad=getattr(lim, "max_rotation_rad", None),
+        )  # fmt: skip
         self.channel_names = tuple(robot.channel_names)
         self.sample_rate = float(robot.sample_rate)
         idx = [i for i, c in enumerate(self.channel_names) if c.lower() in _FT_NAMES]
@@ -556,6 +621,22 @@ class FaultyRobot:
     def images(self) -> np.ndarray:
         return self.fault.images(self.robot.images())
 
+    def observation(self) -> np.ndarray:
+        """The CAEC twin's (18, H, W) model input with the camera fault on the **current**
+        camera pair (``cur/cam_*`` channels); the stored reference half and the tactile
+        images (another sensor) are the twin's."""
+        from assemblykit.sim.caec import image_layout
+
+        obs = np.asarray(self.robot.observation())
+        cur = [i for i, n in enumerate(image_layout()) if n.startswith("cur/") and "/tactile/" not in n]  # fmt: skip
+        cams = obs[cur]
+        faulted = self.fault.images(cams)
+        if faulted is cams:  # no camera fault (the hooks return their input)
+            return obs
+        out = obs.copy()
+        out[cur] = faulted
+        return out
+
     def force_monitor(self) -> np.ndarray:
         """The arm's independent force channel (not faulted; see the module docstring)."""
         return np.asarray(self.robot.wrench(), dtype=float).copy()
@@ -572,7 +653,17 @@ class FaultyRobot:
             stop()
 
     def move_relative(self, delta_mm: Any) -> None:
-        delta = np.asarray(delta_mm, dtype=float).reshape(-1)[:3].copy()
+        self._command(np.asarray(delta_mm, dtype=float).reshape(-1)[:3].copy())
+
+    def move_pose_relative(self, delta6: Any) -> None:
+        """A 6-DoF move ``(dx, dy, dz [mm], drx, dry, drz [rad])`` (the CAEC twin's), under
+        the same actuator fault and audit as :meth:`move_relative`."""
+        d = np.asarray(delta6, dtype=float).reshape(-1)
+        if d.shape != (6,):
+            raise ConfigError(f"move_pose_relative needs 6 values, got {d.shape}")
+        self._command(d.copy())
+
+    def _command(self, delta: np.ndarray) -> None:
         lag = 0.0 if self._stopped else self.fault.delay_s()
         if lag <= 0.0 and not self._queue:
             self._send(delta)
@@ -581,7 +672,10 @@ class FaultyRobot:
 
     def _send(self, delta: np.ndarray) -> None:
         self.audit.command(self.time(), delta)
-        self.robot.move_relative(delta)
+        if len(delta) == 6:
+            self.robot.move_pose_relative(delta)
+        else:
+            self.robot.move_relative(delta)
 
     def step(self, seconds: float) -> None:
         dt = 1.0 / self.sample_rate
@@ -667,6 +761,31 @@ class FaultyPredictor:
         return self._fault(self.predictor.predict_window(window))
 
 
+class FaultyServoModel:
+    """A CAEC servo model (``predict_step(obs, state) -> (Δ (6,), state)``, the HV-DSSN's)
+    whose deviation goes through a fault (kind ``"regressor"``: NaN, or garbage uniform in
+    ±30 mm / ±30°).
+
+    The state the model returns passes unchanged, as :class:`FaultyAligner`'s: the fault
+    is in the output the servo reads, the network's own context stays its own. Other
+    attributes (``gates`` ...) pass through to the model.
+    """
+
+    def __init__(self, model: Any, fault: Fault):
+        self.model = model
+        self.fault = fault
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name in ("model", "fault"):
+            raise AttributeError(name)
+        return getattr(self.model, name)
+
+    def predict_step(self, obs: Any, state: Any = None) -> tuple[np.ndarray, Any]:
+        pred, state = self.model.predict_step(obs, state)
+        pred = np.asarray(pred, dtype=float).reshape(-1)
+        return np.asarray(self.fault.prediction(pred, "regressor", len(pred)), dtype=float), state
+
+
 class FaultyAligner:
     """An MPCC aligner (``predict_step(ref, dev, state)``) whose output goes through a fault."""
 
@@ -685,11 +804,13 @@ class FaultyAligner:
 PEG_STRATEGIES = ("search-and-hop", "search-and-insert", "spiral", "straight-descent")
 MPCC_STRATEGIES = ("iterative-alignment", "calibration-only")
 BTB_STRATEGIES = ("btb-mating", "btb-blind")
-#: Default seconds per trial (the BtB loop: up to 9 pushes of ~0.18 s with retractions).
-_TIME_LIMIT_S = {"peg": 15.0, "mpcc": 60.0, "btb-mating": 2.5, "btb-blind": 0.5}
+CAEC_STRATEGIES = ("caec-servo", "caec-calibration-only")
+#: Default seconds per trial (the BtB loop: up to 9 pushes of ~0.18 s with retractions;
+#: CAEC: ``assemble caec``'s 20 s, servo and up to 10 buckling iterations).
+_TIME_LIMIT_S = {"peg": 15.0, "mpcc": 60.0, "btb-mating": 2.5, "btb-blind": 0.5, "caec": 20.0}
 #: Tolerance of the true-pose check of a reported success [mm].
 DEPTH_TOLERANCE_MM = 0.25
-_EPISODE_BASE = {"peg": 3_000_000, "mpcc": 4_000_000, "btb": 5_000_000}
+_EPISODE_BASE = {"peg": 3_000_000, "mpcc": 4_000_000, "btb": 5_000_000, "caec": 6_000_000}
 
 
 def _seed_of(name: str) -> int:
@@ -818,6 +939,50 @@ def _btb_fault_trial(params: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
+def _caec_fault_trial(params: dict[str, Any]) -> dict[str, Any]:
+    """One CAEC trial under one fault (``caec-servo`` in a spawned render process): the
+    strategy on :class:`~assemblykit.control._caec_robot.CaecTwinRobot` through
+    PoseSafeRobot and the injector, with ``assemble caec``'s servo and press settings; the
+    start state is trial episode ``episode``'s draw (posture disturbance and in-grasp kick,
+    as ``assemble caec`` draws its starts, from episodes of its own). Success needs the
+    strategy's mate and the twin's ``mated()`` at the end (a press that reached the depth
+    without it is a ``false_success``)."""
+    from assemblykit.control._caec_robot import CaecTwinRobot, PoseSafetyLimits
+    from assemblykit.control._caec_strategy import run_caec_strategy
+    from assemblykit.control._mpcc_robot import prepare_render_process
+    from assemblykit.control.caec import CALIBRATION_ONLY, SERVO, _model, _scene
+    from assemblykit.registry import STRATEGIES
+
+    name = params["strategy"]
+    if name == SERVO:  # only the servo renders (calibration-only may run in-process)
+        prepare_render_process()
+    fault = _fault_for(params)
+    limits = PoseSafetyLimits(**params["limits"])
+    if name == SERVO:
+        est = _model(params["model"])
+        if fault.needs == "model" and fault.level > 0:
+            est = FaultyServoModel(est, fault)
+        strategy = STRATEGIES.create(SERVO, model=est, **params["strategy_params"])
+    else:
+        strategy = STRATEGIES.create(CALIBRATION_ONLY, **params["strategy_params"])
+    err = fault.start_error(np.zeros(2))
+    twin = CaecTwinRobot(
+        _scene(params["scene"]), episode=params["episode"], render=name == SERVO,
+        calibration_error_mm=(float(err[0]), float(err[1])),
+    )  # fmt: skip
+    fault.t0 = float(twin.sensor_time())  # onsets and drifts count from the trial start
+    faulty = FaultyRobot(twin, fault, limits)
+    res = run_caec_strategy(faulty, strategy, limits=limits, time_limit_s=params["time_limit_s"])
+    said = res.status in ("success", "false_mate")  # the strategy reported a mate
+    row = _row(params, res.status, said, twin.mated(), faulty, res.safety_events, res.seconds)
+    row.update(
+        attempts=res.attempts, servo_cycles=res.servo_cycles,
+        start_deviation=[float(v) for v in twin.start_deviation],
+        calibration_error_mm=[float(v) for v in err],
+    )  # fmt: skip
+    return row
+
+
 def summarise_faults(rows: list[dict[str, Any]], conditions: list[tuple[str, float]]) -> dict[str, Any]:  # fmt: skip
     """Per fault and level: trials, success rate (Wilson 95 %), violations, safe stops."""
     from assemblykit.evaluate._stats import wilson_interval
@@ -912,8 +1077,11 @@ def run_faults(
     starts are uniform in ``±error_mm`` (default 20 mm as ``assemble peg``); MPCC starts are
         seed 003's calibration errors. BtB starts are ``assemble btb``'s (uniform in ±1.5 x the
     half-tolerance per axis; ``error_mm`` makes them uniform in ±error_mm), under
-    :func:`~assemblykit.control._btb_robot.btb_safety_limits`. Returns (and writes as
-    metrics.json) the summary.
+    :func:`~assemblykit.control._btb_robot.btb_safety_limits`. CAEC starts are ``assemble
+    caec``'s draw (the collection's posture disturbance and in-grasp kick of trial episodes
+    6,000,000 + 10,000 seed + i; ``error_mm`` does not apply), under :class:`~assemblykit.control.caec.CaecTrialConfig`'s
+    limits and servo / press settings, the scene the model's collection config (default
+    CaecConfig without ``model``). Returns (and writes as metrics.json) the summary.
 
     Every finished trial is kept in ``RUN_DIR/journal.jsonl`` (:mod:`assemblykit._resume`):
     SIGINT/SIGTERM stops after the running trials (exit 130/143), and rerunning the same
@@ -931,8 +1099,10 @@ def run_faults(
         scene_name = "mpcc"
     elif strategy in BTB_STRATEGIES:
         scene_name = "btb"
+    elif strategy in CAEC_STRATEGIES:
+        scene_name = "caec"
     else:
-        known = PEG_STRATEGIES + MPCC_STRATEGIES + BTB_STRATEGIES
+        known = PEG_STRATEGIES + MPCC_STRATEGIES + BTB_STRATEGIES + CAEC_STRATEGIES
         raise ConfigError(f"faults: --strategy must be one of {known}, got {strategy!r}")
     learned = bool(STRATEGIES.get(strategy).tags.get("learned"))
     if learned and not model:
@@ -942,7 +1112,7 @@ def run_faults(
     levels = tuple(sorted({float(v) for v in levels}))
     if not levels or any(not 0 <= v <= 1 for v in levels):
         raise ConfigError(f"faults: levels must be numbers in [0, 1], got {levels!r}")
-    images = strategy == "iterative-alignment"
+    images = strategy in ("iterative-alignment", "caec-servo")
     names = list(faults) if faults else sorted(FAULTS)
     for f in names:
         if f not in FAULTS:
@@ -977,6 +1147,28 @@ def run_faults(
             starts = rng.uniform(-float(error_mm), float(error_mm), size=(trials, 2)).tolist()
         err = error_mm
         tl = _TIME_LIMIT_S[strategy] if time_limit_s is None else float(time_limit_s)
+    elif scene_name == "caec":
+        from assemblykit.control.caec import MODEL_FILE, CaecTrialConfig, _press_geometry
+        from assemblykit.sim.caec import CaecConfig
+
+        if error_mm is not None:
+            raise ConfigError("faults: --error-mm does not apply to the caec strategies (their starts are the collection's disturbance, the scene's max_position_mm / max_rotation_deg)")  # fmt: skip
+        if model:
+            from assemblykit._io import read_manifest
+
+            f = Path(model) / MODEL_FILE
+            if not f.is_file():
+                raise ConfigError(f"faults: {f} not found (--model must be a directory written by train_caec_model)")  # fmt: skip
+            base = read_manifest(f, objects=("dataset_config",), written_by="train_caec_model")["dataset_config"]  # fmt: skip
+        else:
+            base = {}
+        scene_d = CaecConfig.from_dict(base).to_dict()
+        trial_cfg = CaecTrialConfig(max_force_n=max_force_n)
+        limits = trial_cfg.limits()
+        strategy_params = {**trial_cfg.strategy_params(), **_press_geometry(scene_d)}
+        starts = [None] * trials  # the episode's draw (CaecTwinRobot)
+        tl = _TIME_LIMIT_S["caec"] if time_limit_s is None else float(time_limit_s)
+        err = None
     else:
         import json
 
@@ -1009,6 +1201,7 @@ def run_faults(
             "time_limit_s": tl,
             "limits": limits.to_dict(),
             "contact_force_n": 30.0,
+            **({"strategy_params": strategy_params} if scene_name == "caec" else {}),
         }  # fmt: skip
         for f, lv in conditions
         for i in range(trials)
@@ -1069,8 +1262,10 @@ def _finish_faults(params, run, journal, strategy, scene_name, conditions, appli
         from assemblykit.sim.mpcc import ensure_offscreen_gl
 
         ensure_offscreen_gl()  # rendering never happens in this process (isolate)
-        rows = run_episodes(_mpcc_fault_trial, params, keys=keys, workers=workers,
-                            progress=progress, description="mpcc fault trials", isolate=True,
+        fn = _mpcc_fault_trial if scene_name == "mpcc" else _caec_fault_trial
+        renders = scene_name == "mpcc" or strategy == "caec-servo"  # not caec-calibration-only
+        rows = run_episodes(fn, params, keys=keys, workers=workers, progress=progress,
+                            description=f"{scene_name} fault trials", isolate=renders,
                             journal=journal)  # fmt: skip
     summary = summarise_faults(rows, conditions)
     if "none" in summary:  # the shared no-fault point of every curve
