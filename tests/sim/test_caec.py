@@ -62,9 +62,19 @@ def test_rotation_helpers_invert():
 
 
 def test_grip_at_rest_spreads_over_the_taxels_and_carries_the_weight(scene):
+    try:
+        _grip_at_rest(scene)
+    finally:  # the scene is shared by the module's tests: leave it at the nominal grip
+        scene.set_grip_force(5.0)
+        scene.reset_grasp()
+
+
+def _grip_at_rest(scene):
     for grip in (5.0, 10.0):
         scene.set_grip_force(grip)
-        scene.reset_grasp(settle_s=0.3)
+        # at rest: under MuJoCo 4.1.0 the 10 N grasp still shifts its weight between the
+        # pads 0.3 s after the reset (y shear -0.25 / -0.05 N); by 0.6 s it has settled
+        scene.reset_grasp(settle_s=0.6)
         tx = scene.taxels()
         assert scene.grip_force() == pytest.approx(grip)
         normal = tx[..., 2]
@@ -75,7 +85,11 @@ def test_grip_at_rest_spreads_over_the_taxels_and_carries_the_weight(scene):
         # (pad y points to the flange, so the reading is -m g / 2)
         w = scene.model.body_mass[scene._female] * G
         np.testing.assert_allclose(tx[..., 1].sum(axis=(1, 2)), -w / 2, rtol=0.25)
-        assert np.abs(tx[..., 0].sum(axis=(1, 2))).max() < 0.05
+        # the squeeze leaves a small tangential preload along pad x (the fingers' closing
+        # motion under friction), the same on both pads, relaxing as the grasp settles
+        # (MuJoCo 4.1.0: 3.6 % of the grip after 0.3 s, 1.5 % after 1.2 s)
+        x = tx[..., 0].sum(axis=(1, 2))
+        assert np.abs(x).max() < 0.05 * grip and abs(x[0] - x[1]) < 0.01
     scene.set_grip_force(5.0)
     with pytest.raises(ConfigError):
         scene.set_grip_force(0.0)
