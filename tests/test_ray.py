@@ -28,6 +28,11 @@ from assemblykit.errors import ConfigError
 from assemblykit.sim.peg import traces_path
 from assemblykit.sim.record import connect_ray, run_episodes
 
+# Ray 2.61 starts clusters with token authentication unless RAY_AUTH_MODE=disabled
+# (docs/scaleout.md). The test cluster is one node on 127.0.0.1; its head reads the mode
+# from the environment it inherits, and a client reads it once per process, so it is set
+# before Ray is imported.
+os.environ.setdefault("RAY_AUTH_MODE", "disabled")
 ray = pytest.importorskip("ray", reason="Ray is in the test extra: pip install -e '.[test]'")
 
 PEG_TOML = (
