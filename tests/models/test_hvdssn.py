@@ -207,6 +207,24 @@ def test_a_tiny_model_learns_an_image_function():
     assert rmse < 0.4 * baseline, (rmse, baseline)
 
 
+@pytest.mark.parametrize("head", ["bilstm", "fc"])
+def test_untrained_graph_predicts_about_the_target_mean(head):
+    # The output projection's bias is centred (module docstring, "Initialisation of the
+    # output projection"): with PyTorch's default bias the untrained output sat a constant
+    # ~0.3 standardised units off the target mean, and on caec data the first Adam steps
+    # spent on that offset left the ConvNeXt model with a constant output for good.
+    torch.manual_seed(0)
+    graph = HVDSSNRegressor(config="tiny", head=head).build_graph()
+    graph.target_mean.copy_(torch.tensor([1.0, -2.0, 0.5, 0.0, 3.0, -1.0]))
+    graph.target_scale.copy_(torch.tensor([2.0, 1.0, 0.5, 1.0, 1.0, 4.0]))
+    images = torch.as_tensor(_images(6, 11)).reshape(2, 3, 18, S, S)
+    with torch.no_grad():
+        out = graph(images, torch.tensor([3, 2]), torch.zeros(2, 3, 6))  # (2, 3, 2, 6)
+    offset = (out - graph.target_mean) / graph.target_scale
+    assert offset.abs().max() < 0.02, offset.abs().max()
+    assert offset.std(dim=(0, 1)).max() > 0  # still input dependent (random weights)
+
+
 def test_save_load_round_trip_is_exact(fitted, data, tmp_path):
     X, _, groups = data
     save_hvdssn(fitted, tmp_path / "m")

@@ -62,6 +62,34 @@ contexts (the BiLSTM then also uses later steps, as the paper's offline evaluati
 Loss: the Euclidean (L2-norm) distance between prediction and target in per-axis z-scored
 units, averaged over valid steps (§3.3 "Euclidean distance-based loss").
 
+Initialisation of the output projection (our choice; the text gives no initialisation).
+With the softmax the final linear layer's bias starts at ``-W 1/d``: the untrained logits are
+near zero, the softmax near uniform, so the untrained network predicts the target mean. With
+PyTorch's default bias it predicted a constant about 0.3 standardised units (up to 0.5) off
+the mean, and that offset, identical for every sample, dominated the first gradients. On
+``simulate caec`` data (``"cpu"`` config, Adam lr 1e-3, batch 16, 400 episodes x 6 samples,
+128 px) the ConvNeXt model then fell within its first ~80 updates into a state where the
+BiLSTM head's output no longer depends on its input: the gradient reaching the fusion layers
+fell 20-fold (1e-3 to 5e-5), |v| grew from 7 to 24 while its pose-dependent part
+|v_cur - v_ref| stayed at 1-2, and after 10 epochs every prediction was the same number (prediction
+std 0.000, MAE = the median predictor's on all six axes). The ResNet-50 variant collapsed the
+same way in its first epoch but recovered after 3-4: its BatchNorm, fed the ref and cur
+images in one batch, keeps the between-sample differences of its features at the scale of the
+features (|v_cur - v_ref| / |v| about 0.4-1 in training mode, 0.1-0.2 for ConvNeXt, whose
+LayerNorms normalise each sample on its own and whose timm init is nearly linear, so that
+after global pooling its features barely move with a shift of a few pixels). The ConvNeXt
+trunk was never short of information: a ridge probe of its untrained pooled features
+predicts the caec deviations better than one of the untrained ResNet-50's (0.90 vs 0.99 of
+the median predictor's MAE). Not the cause, measured: the trunk's learning rate (1e-4 for the
+trunk alone: nearly the same curves), layer scale 1.0 (also with fan-in init: collapses faster), a
+data-dependent init of the pooled-feature LayerNorm, a LayerNorm on the BiLSTM input, lr
+warm-up over 300 steps (collapses when the rate reaches ~5e-4). A zero-initialised projection
+also avoids the collapse but learns more slowly (its weights start at zero). With the centred
+bias the loss falls every epoch and the outputs follow the inputs, but ResNet-50 (which now
+learns from the first epoch) is still ahead: after 10 epochs, test MAE of dz 0.26 mm for
+ConvNeXt, 0.19 for ResNet-50, 0.34 for the median predictor; dx, dy and the rotations stay
+at the median predictor's for both (issue 7, helper H1's report).
+
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
 :data:`FUSIONS` ("vision": v only, the tactile stream is not built; "tactile": h only;
@@ -356,6 +384,14 @@ class OutputStage(nn.Module):
         )  # fmt: skip
         self.softmax = softmax
         self.project = nn.Linear(n_outputs, n_outputs)
+        if softmax:
+            # centred: the untrained logits are near zero, so the softmax is near uniform
+            # (1/d each) and a bias of -W 1/d puts the untrained output on the target mean;
+            # with PyTorch's default bias the untrained model sat a constant ~0.3 standardised
+            # units off it, which drove the ConvNeXt model into a constant output (module
+            # docstring, "Initialisation of the output projection")
+            with torch.no_grad():
+                self.project.bias.copy_(-self.project.weight.mean(dim=1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         z = self.fc(x)
