@@ -14,6 +14,32 @@ import numpy as np
 CHANNELS = tuple(f"tau_in{i + 1}" for i in range(7)) + ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 
 
+class ClockedFake:
+    """What the small fake robots share: a clock that ``step`` advances, sensor data that
+    is always fresh, and zero F/T, joint-torque and history readings (override as needed)."""
+
+    sample_rate = 500.0
+    n_joints = 6
+
+    def time(self):
+        return self.t
+
+    def sensor_time(self):
+        return self.t
+
+    def step(self, seconds):
+        self.t += seconds
+
+    def wrench(self):
+        return np.zeros(6)
+
+    def joint_torques(self):
+        return np.zeros(self.n_joints), np.zeros(self.n_joints)
+
+    def history(self, n):
+        return np.zeros((6, n))
+
+
 class FakeRobot:
     sample_rate = 500.0
     channel_names = CHANNELS

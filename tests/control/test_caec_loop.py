@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from control_fakes import ClockedFake
 from scipy.spatial.transform import Rotation
 
 from assemblykit.control.caec import (
@@ -21,7 +22,7 @@ from assemblykit.errors import ConfigError, SafetyError
 from assemblykit.registry import STRATEGIES
 
 
-class KinematicCaec:
+class KinematicCaec(ClockedFake):
     """Test double: a 6-DoF point TCP over a receptacle, no physics engine.
 
     The TCP is at its command (believed frame: the start pose is the origin); the target sits
@@ -65,18 +66,6 @@ class KinematicCaec:
 
     def wrench(self):
         return np.array([0, 0, self.k * max(0.0, self._floor() - self.cmd[2]), 0, 0, 0])
-
-    def joint_torques(self):
-        return np.zeros(6), np.zeros(6)
-
-    def history(self, n):
-        return np.zeros((6, n))
-
-    def time(self):
-        return self.t
-
-    def sensor_time(self):
-        return self.t
 
     def move_relative(self, delta):
         self.move_pose_relative(np.concatenate([delta, np.zeros(3)]))

@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from control_fakes import FakeRobot, LinearPredictor
+from control_fakes import ClockedFake, FakeRobot, LinearPredictor
 from typer.testing import CliRunner
 
 from assemblykit.control import SafetyLimits, SearchAndInsert, SpiralSearch, StraightDescent
@@ -187,10 +187,10 @@ def test_a_frozen_force_sensor_cannot_hide_an_over_force(fault):
     assert faulty.audit.total == 0 and faulty.audit.peak_force < 20.0
 
 
-class _Monitored:
+class _Monitored(ClockedFake):
     """A robot whose F/T reads 0 while its independent channel reads ``monitor``."""
 
-    sample_rate = 500.0
+    n_joints = 7
     channel_names = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
 
     def __init__(self, monitor):
@@ -200,29 +200,11 @@ class _Monitored:
     def pose(self):
         return np.zeros(6)
 
-    def wrench(self):
-        return np.zeros(6)
-
     def force_monitor(self):
         return self.m
 
-    def time(self):
-        return self.t
-
-    def sensor_time(self):
-        return self.t
-
-    def step(self, s):
-        self.t += s
-
     def move_relative(self, d):
         pass
-
-    def joint_torques(self):
-        return np.zeros(7), np.zeros(7)
-
-    def history(self, n):
-        return np.zeros((6, n))
 
 
 def test_the_monitor_stops_below_the_limit_and_on_a_lasting_disagreement():
@@ -519,11 +501,10 @@ def test_faults_cli_runs_the_btb_loop_under_faults(tmp_path, tiny_btb_classifier
 # ---- the CAEC twin (6-DoF moves, the 18-channel observation, the servo model) ----------------
 
 
-class _Caec6:
+class _Caec6(ClockedFake):
     """A 6-DoF kinematic robot: the pose is the command (x, y, z [mm], rotation vector),
     no contact; ``observation()`` is a fixed random (18, 8, 8) stack."""
 
-    sample_rate = 500.0
     channel_names = ("fx", "fy", "fz", "mx", "my", "mz")
 
     def __init__(self):
@@ -534,24 +515,6 @@ class _Caec6:
 
     def pose(self):
         return self.p.copy()
-
-    def wrench(self):
-        return np.zeros(6)
-
-    def joint_torques(self):
-        return np.zeros(6), np.zeros(6)
-
-    def history(self, n):
-        return np.zeros((6, n))
-
-    def time(self):
-        return self.t
-
-    def sensor_time(self):
-        return self.t
-
-    def step(self, s):
-        self.t += s
 
     def move_relative(self, d):
         self.p[:3] += d
