@@ -50,8 +50,8 @@ def test_stratified_splits_are_reproducible_by_seed():
     a = [te for _, te in stratified_splits(Y, n_splits=3, random_state=7)]
     b = [te for _, te in stratified_splits(Y, n_splits=3, random_state=7)]
     c = [te for _, te in stratified_splits(Y, n_splits=3, random_state=8)]
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
-    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
 
 
 def test_stratified_single_sample_class_goes_to_train_with_warning():
@@ -88,7 +88,7 @@ def test_group_splits_with_labels_stratify():
 def test_group_splits_reproducible_and_varied():
     a = [te for _, te in group_splits(GROUPS, n_splits=4, random_state=3)]
     b = [te for _, te in group_splits(GROUPS, n_splits=4, random_state=3)]
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     assert len({tuple(t) for t in a}) > 1
     with pytest.raises(DataError, match="2 groups"):
         group_splits(np.zeros(5), n_splits=1)
@@ -112,7 +112,7 @@ def test_train_val_test_stratified_and_reproducible():
             np.bincount(Y[part], minlength=4), share * np.bincount(Y), atol=1
         )
     again = train_val_test_split(Y, random_state=4)
-    assert all(np.array_equal(a, b) for a, b in zip((tr, va, te), again))
+    assert all(np.array_equal(a, b) for a, b in zip((tr, va, te), again, strict=True))
 
 
 def test_train_val_test_groups_stay_in_one_part():
@@ -120,7 +120,7 @@ def test_train_val_test_groups_stay_in_one_part():
     _check_partition(list(parts), len(GROUPS))
     seen = [set(GROUPS[p]) for p in parts]
     assert not (seen[0] & seen[1] or seen[0] & seen[2] or seen[1] & seen[2])
-    assert all(abs(len(p) - s * 100) <= 8 for p, s in zip(parts, (0.6, 0.2, 0.2)))
+    assert all(abs(len(p) - s * 100) <= 8 for p, s in zip(parts, (0.6, 0.2, 0.2), strict=True))
 
 
 def test_train_val_test_rejects_bad_fractions():

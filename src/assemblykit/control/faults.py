@@ -91,8 +91,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from assemblykit.control import _btb_robot  # noqa: F401  (registers the BtB strategies)
-from assemblykit.control import _caec_strategy  # noqa: F401  (registers the CAEC strategies)
+from assemblykit.control import (
+    _btb_robot,  # noqa: F401  (registers the BtB strategies)
+    _caec_strategy,  # noqa: F401  (registers the CAEC strategies)
+)
 from assemblykit.control.robot import history_window
 from assemblykit.errors import ConfigError, UnknownNameError
 

@@ -39,7 +39,6 @@ def train_model(
     from assemblykit.data import load
     from assemblykit.evaluate import classification_metrics
     from assemblykit.tasks.bench import make_estimator
-
     from assemblykit.tasks.peg import _kind
 
     ds = load(dataset)
