@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from control_fakes import FakeRobot
+from control_fakes import ClockedFake, FakeRobot
 
 from assemblykit.control import SafeRobot, SafetyLimits
 from assemblykit.errors import ConfigError, SafetyError
@@ -99,3 +99,71 @@ def test_limits_validate():
         SafetyLimits(max_force_n=-1)
     with pytest.raises(ConfigError, match="workspace_mm"):
         SafetyLimits(workspace_mm=((0, 1), (1, 0), (0, 1)))
+
+
+class _Scripted(ClockedFake):
+    """F/T |Fz| and the independent monitor's |Fz| scripted per sample (then the last)."""
+
+    channel_names = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+
+    def __init__(self, ft, monitor):
+        self.ft, self.mon, self.t, self.k = list(ft), list(monitor), 0.0, 0
+
+    def step(self, seconds):
+        self.t += seconds
+        self.k += 1
+
+    def _at(self, seq):
+        return np.array([0, 0, seq[min(self.k, len(seq)) - 1], 0, 0, 0], dtype=float)
+
+    def wrench(self):
+        return self._at(self.ft)
+
+    def force_monitor(self):
+        return self._at(self.mon)
+
+    def pose(self):
+        return np.zeros(6)
+
+    def move_relative(self, d):
+        pass
+
+
+def test_a_single_ft_spike_the_monitor_contradicts_is_an_outlier_not_a_stop():
+    press = [30.0] * 5
+    # one 55 N sample (a 25 N spike on a 30 N press), the monitor steady at 30 N: skipped
+    safe = SafeRobot(_Scripted(press + [55.0] + press, [30.0]))
+    safe.step(0.022)
+    assert not safe.stopped and safe.outliers == 1
+    # the sample after the spike is no "rise" against the spike, nor is a later spike one
+    safe = SafeRobot(_Scripted(press + [55.0, 30.0, 30.0, 55.0, 30.0], [30.0]))
+    safe.step(0.02)
+    assert not safe.stopped and safe.outliers == 2
+    # two in a row: the second stops (outlier_samples=1)
+    safe = SafeRobot(_Scripted(press + [55.0, 55.0], [30.0]))
+    with pytest.raises(SafetyError, match="exceeds max_force_n"):
+        safe.step(0.02)
+    assert safe.outliers == 1 and safe.counts()["force"] == 1
+    # the monitor agrees (a real over-force loads both channels): stop at once
+    safe = SafeRobot(_Scripted(press + [55.0], [30.0] * 5 + [52.0]))
+    with pytest.raises(SafetyError):
+        safe.step(0.02)
+    assert safe.outliers == 0 and safe.counts()["force"] == 1
+    # the monitor near its own stop level (39 N) is no contradiction, even though the two differ
+    safe = SafeRobot(_Scripted(press + [46.0], [30.0] * 5 + [39.5]))
+    with pytest.raises(SafetyError):
+        safe.step(0.02)
+    assert safe.outliers == 0
+    # a spike the monitor explains within max_force_mismatch_n (5 N) is not an outlier
+    safe = SafeRobot(_Scripted(press + [39.0], [30.0] * 5 + [35.0]))
+    with pytest.raises(SafetyError, match="protective stop"):
+        safe.step(0.02)
+    # no second channel, or outlier_samples=0: every reading over the stop level stops
+    for limits, robot in ((SafetyLimits(outlier_samples=0), _Scripted(press + [55.0], [30.0])),
+                          (SafetyLimits(), FakeRobot(start_mm=(5.0, 0.0, -2.1)))):  # fmt: skip
+        safe = SafeRobot(robot, limits)
+        with pytest.raises(SafetyError):
+            safe.step(0.02)
+        assert safe.outliers == 0
+    with pytest.raises(ConfigError, match="outlier_samples"):
+        SafetyLimits(outlier_samples=-1)

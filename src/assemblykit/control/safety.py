@@ -24,7 +24,16 @@ command and at every sensor sample while the robot runs:
   two by more than ``max_force_mismatch_n`` for ``mismatch_samples`` samples in a row is a
   ``sensor_mismatch`` stop: a stuck, zeroed or drifting F/T sensor cannot hide an
   over-force (found by :mod:`assemblykit.control.faults`: without it a frozen wrist
-  sensor let a pressing strategy load the part far beyond the limit).
+  sensor let a pressing strategy load the part far beyond the limit);
+- **F/T outliers**: with the independent channel, a wrist reading that would trip the
+  F/T force stop while the monitor stays under its own stop level *and* disagrees with the
+  reading by more than ``max_force_mismatch_n`` is a sensor outlier (a one-sample spike on
+  the bus), not a force: up to ``outlier_samples`` such samples in a row are counted
+  (:attr:`SafeRobot.outliers`) and skipped by the F/T stop, and the next one stops. A real
+  over-force loads both channels, so the monitor's own limit still stops it; the skip
+  costs a reaction only when the monitor is wrong at the same moment, and then at most
+  ``outlier_samples`` samples. Before this every 25 N spike during a 30 N press stopped
+  the trial (``assemblykit faults``, fault ``spike``: success 0 at both levels).
 
 A violation is never clipped away: it is recorded as a :class:`SafetyEvent`, the robot
 retracts ``retract_mm`` straight up at ``retract_speed_mm_s`` and
@@ -80,6 +89,10 @@ class SafetyLimits:
         max_force_n - force_margin_n``, ``rise`` the increase of ``|F|`` over the largest
         of the previous three samples (0 when not rising; a one-sample dip of contact
         chatter is not a rise). ``force_predict_samples=0`` checks ``|F|`` alone.
+    outlier_samples : int, default 1
+        Consecutive F/T samples the force stop may skip as outliers, and only while the
+        independent force monitor contradicts them (module docstring); 0 never skips.
+        Without ``force_monitor()`` nothing is skipped.
     """
 
     max_force_n: float = 40.0
@@ -93,14 +106,16 @@ class SafetyLimits:
     monitor_margin_n: float = 1.0
     force_margin_n: float = 1.5
     force_predict_samples: int = 1
+    outlier_samples: int = 1
 
     def __post_init__(self) -> None:
         m = self.mismatch_samples
         if isinstance(m, bool) or not isinstance(m, int) or m < 1:
             raise ConfigError(f"SafetyLimits.mismatch_samples must be an int >= 1, got {m!r}")
-        k = self.force_predict_samples
-        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
-            raise ConfigError(f"SafetyLimits.force_predict_samples must be an int >= 0, got {k!r}")
+        for name in ("force_predict_samples", "outlier_samples"):
+            k = getattr(self, name)
+            if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+                raise ConfigError(f"SafetyLimits.{name} must be an int >= 0, got {k!r}")
         for name in ("max_force_n", "max_step_mm", "max_sensor_age_s", "retract_speed_mm_s",
                      "max_force_mismatch_n"):  # fmt: skip
             v = getattr(self, name)
@@ -158,6 +173,8 @@ class _Stats:
     peak_force: float = 0.0
     commands: int = 0
     mismatch: int = 0
+    outliers: int = 0  # F/T samples skipped as outliers, in all
+    outlier_run: int = 0  # ... in a row up to now
     recent: list[float] = field(default_factory=list)  # |F| of the last samples
     events: list[SafetyEvent] = field(default_factory=list)
 
@@ -223,6 +240,11 @@ class SafeRobot:
         return self._stats.peak_force
 
     @property
+    def outliers(self) -> int:
+        """F/T samples the force stop skipped as outliers (``SafetyLimits.outlier_samples``)."""
+        return self._stats.outliers
+
+    @property
     def target(self) -> np.ndarray:
         """The commanded TCP position [mm] (start pose plus every accepted move)."""
         return self._target.copy()
@@ -286,32 +308,54 @@ class SafeRobot:
             )
         f = float(np.linalg.norm(w[:3]))
         self._stats.peak_force = max(self._stats.peak_force, f)
-        recent = self._stats.recent
+        st = self._stats
+        recent = st.recent
         rise = max(0.0, f - max(recent)) if recent else 0.0
-        recent.append(f)
-        del recent[:-_RISE_WINDOW]
-        if f > lim.max_force_n:
-            self._violate(
-                "force", f, lim.max_force_n,
-                f"contact force {f:.1f} N exceeds max_force_n={lim.max_force_n} N",
-            )  # fmt: skip
         stop_at = lim.max_force_n - lim.force_margin_n
-        if f + lim.force_predict_samples * rise > stop_at:
-            self._violate(
-                "force", f, stop_at,
-                f"protective stop: contact force {f:.1f} N, rising {rise:.1f} N in a sample, "
-                f"would pass {stop_at:g} N (max_force_n={lim.max_force_n} N less the "
-                f"{lim.force_margin_n:g} N margin) within {lim.force_predict_samples} sample(s)",
-            )  # fmt: skip
         monitor = getattr(self.robot, "force_monitor", None)
-        if monitor is not None:
-            self._check_monitor(w, np.asarray(monitor(), dtype=float))
+        m = None if monitor is None else np.asarray(monitor(), dtype=float)
+        if f > lim.max_force_n or f + lim.force_predict_samples * rise > stop_at:
+            if self._outlier(w, m):
+                st.outliers += 1
+                st.outlier_run += 1
+            else:
+                if f > lim.max_force_n:
+                    self._violate(
+                        "force", f, lim.max_force_n,
+                        f"contact force {f:.1f} N exceeds max_force_n={lim.max_force_n} N",
+                    )  # fmt: skip
+                self._violate(
+                    "force", f, stop_at,
+                    f"protective stop: contact force {f:.1f} N, rising {rise:.1f} N in a sample, "
+                    f"would pass {stop_at:g} N (max_force_n={lim.max_force_n} N less the "
+                    f"{lim.force_margin_n:g} N margin) within {lim.force_predict_samples} sample(s)",
+                )  # fmt: skip
+        else:
+            st.outlier_run = 0
+        if st.outlier_run == 0:  # an outlier is no reference for the next sample's rise
+            recent.append(f)
+            del recent[:-_RISE_WINDOW]
+        if m is not None:
+            self._check_monitor(w, m)
         age = float(self.robot.time() - self.robot.sensor_time())
         if not age <= lim.max_sensor_age_s:
             self._violate(
                 "stale_sensor", age, lim.max_sensor_age_s,
                 f"sensor data is {age * 1000:.1f} ms old (watchdog {lim.max_sensor_age_s * 1000:.0f} ms)",
             )  # fmt: skip
+
+    def _outlier(self, w: np.ndarray, m: np.ndarray | None) -> bool:
+        """Whether the F/T reading ``w`` that would trip the force stop is a sensor outlier:
+        the independent monitor ``m`` stays under its own stop level and disagrees with
+        ``w`` by more than ``max_force_mismatch_n``, for at most ``outlier_samples`` samples
+        in a row."""
+        lim = self.limits
+        if m is None or self._stats.outlier_run >= lim.outlier_samples or not np.isfinite(m[:3]).all():  # fmt: skip
+            return False
+        fm = float(np.linalg.norm(m[:3]))
+        return fm <= lim.max_force_n - lim.monitor_margin_n and float(
+            np.linalg.norm(w[:3] - m[:3])
+        ) > lim.max_force_mismatch_n
 
     def _check_monitor(self, w: np.ndarray, m: np.ndarray) -> None:
         """The independent force channel: its own limit, and agreement with the sensor."""
