@@ -44,9 +44,9 @@ quaternion), so orientation is commanded too.
 CaecScene API (added to or changed from MpccScene; lengths in m unless named mm)
 -------------------------------------------------------------------------------------
 - ``CaecScene(config=None, *, episode=None)``; ``randomise(episode)`` (mpcc's visual,
-  male and camera draws, then ``reset_grasp()``); ``reset_grasp(settle_s=0.15)`` (reset
-  the physics, arm ``hover_mm`` above the aligned pose, female nominal in the grasp, grip
-  settled; deterministic).
+  male and camera draws, then ``reset_grasp()``); ``reset_grasp(settle_s=GRASP_SETTLE_S)``
+  (reset the physics, arm ``hover_mm`` above the aligned pose, female nominal in the grasp,
+  grip settled; deterministic).
 - ``target_pose() -> (pos (3,), R (3, 3))``; ``tcp_pose()`` the actual face pose (in-grasp
   offset included); ``tool_pose()`` the tool's nominal TCP (where the face is at zero
   in-grasp offset); ``deviation() -> (6,)`` mm / deg as above.
@@ -150,6 +150,13 @@ FINGERS = ("L", "R")
 TAXEL_PITCH_MM = 4.0
 TAXEL_RADIUS_MM = 1.2
 TAXEL_RATE_HZ = 125.0
+#: Physics time the grasp settles after a reset [s]. Under MuJoCo 4.1 the part still shifts
+#: its weight between the pads after 0.15 s (the old default): at the nominal 5 N grip the
+#: pads' y shear read -0.31 / +0.02 N against -0.147 N each (half the weight), -0.18 / -0.12
+#: at 0.3 s, and -0.15 / -0.14 from 0.45-0.6 s on (10 N: the same by 0.6 s). The pads'
+#: x tangential preload from the closing motion relaxes more slowly (0.19 N at 0.15 s,
+#: 0.13 at 0.6 s, 0.07 at 1.2 s) and is left to relax during the approach.
+GRASP_SETTLE_S = 0.6
 APPROACH_S = 0.3  # descent from approach_mm above to the first commanded pose [s]
 #: Grip centre (middle of the flats on the female's rear body), mm from the face.
 GRIP_CENTRE_MM = 31.5
@@ -496,11 +503,13 @@ class CaecScene(MpccScene):
         self.reset_grasp()
         return d
 
-    def reset_grasp(self, settle_s: float = 0.15) -> None:
+    def reset_grasp(self, settle_s: float | None = None) -> None:
         """Reset the physics (``mj_resetData``), put the arm at the aligned pose
         ``hover_mm`` above the probes (IK from the home posture) and the female at its
         nominal place in the grasp, and let the fingers settle on it at the grip force for
-        ``settle_s``. Deterministic: what came before does not matter."""
+        ``settle_s`` (default :data:`GRASP_SETTLE_S`). Deterministic: what came before does
+        not matter."""
+        settle_s = GRASP_SETTLE_S if settle_s is None else float(settle_s)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         self.teleport_tcp(self.aligned_tcp(), q0=_mpcc.Q_HOME)
