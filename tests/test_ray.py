@@ -116,6 +116,7 @@ def test_simulate_peg_on_ray_writes_the_pool_dataset(cluster, peg):
     out = _cli(["simulate", "peg", "--config", toml, "--ray-address", cluster, "--no-progress",
                 "--out", d / "ray.h5"])  # fmt: skip
     assert f"Ray cluster {cluster}" in out
+    assert f"in this run, Ray cluster {cluster})" in out and "worker(s)" not in out  # the summary too
     # connected by the address: this process is a driver of that cluster, with its 2 CPUs
     assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2
     if first:

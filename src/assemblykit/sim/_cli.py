@@ -135,7 +135,7 @@ def btb(
     typer.echo(
         f"btb: {len(ds)} series of {ds.length} in {wall:.1f} s wall; "
         f"{sim_s / wall:.3f} simulated s per wall s ({len(ds) - before} pushes simulated now, "
-        f"{workers} worker(s))"
+        f"{_where(workers, ray_address)})"
     )
     typer.echo(f"btb: class counts {ds.describe().get('class_counts')}; config {cfg_path}")
     for p in figs:
@@ -174,7 +174,7 @@ def peg(
     typer.echo(
         f"peg: {len(ds)} samples {tuple(ds.X.shape[1:])} in {m['wall_seconds']:.1f} s wall; "
         f"{m['realtime_factor']:.1f} simulated s per wall s ({m['sim_seconds']:.0f} s simulated "
-        f"in this run, {workers} worker(s))"
+        f"in this run, {_where(workers, ray_address)})"
     )
     typer.echo(f"peg: class counts {ds.describe().get('class_counts')}; config {cfg_path}")
     typer.echo(f"peg: traces {traces_path(out)}; figure {fig}")
@@ -213,7 +213,7 @@ def mpcc(
     typer.echo(
         f"mpcc: {len(ds)} samples, images {tuple(ds.images.shape[1:])} in {m['wall_seconds']:.1f} s "
         f"wall; {m['frames_per_second']:.1f} frames/s ({m['frames_rendered']} rendered now, "
-        f"{workers} worker(s))"
+        f"{_where(workers, ray_address)})"
     )
     typer.echo(f"mpcc: config {cfg_path}; figure {fig}")
 
@@ -248,7 +248,7 @@ def caec(
     typer.echo(
         f"caec: {len(ds)} samples, images {tuple(ds.images.shape[1:])}, X {tuple(ds.X.shape[1:])} "
         f"in {m['wall_seconds']:.1f} s wall; {m['frames_per_second']:.1f} frames/s "
-        f"({m['frames_rendered']} rendered now, {workers} worker(s))"
+        f"({m['frames_rendered']} rendered now, {_where(workers, None)})"
     )
     typer.echo(
         f"caec: config {cfg_path}; figures {fig}, {fig.with_name(fig.stem + '_tactile.png')}"
