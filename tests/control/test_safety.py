@@ -139,11 +139,15 @@ def test_a_single_ft_spike_the_monitor_contradicts_is_an_outlier_not_a_stop():
     safe = SafeRobot(_Scripted(press + [55.0, 30.0, 30.0, 55.0, 30.0], [30.0]))
     safe.step(0.02)
     assert not safe.stopped and safe.outliers == 2
-    # two in a row: the second stops (outlier_samples=1)
-    safe = SafeRobot(_Scripted(press + [55.0, 55.0], [30.0]))
-    with pytest.raises(SafetyError, match="exceeds max_force_n"):
-        safe.step(0.02)
-    assert safe.outliers == 1 and safe.counts()["force"] == 1
+    # two in a row pass (outlier_samples=2), the third stops; with outlier_samples=1 the second
+    safe = SafeRobot(_Scripted(press + [55.0, 55.0] + press, [30.0]))
+    safe.step(0.02)
+    assert not safe.stopped and safe.outliers == 2
+    for n in (1, 2):
+        safe = SafeRobot(_Scripted(press + [55.0] * (n + 1), [30.0]), SafetyLimits(outlier_samples=n))
+        with pytest.raises(SafetyError, match="exceeds max_force_n"):
+            safe.step(0.02)
+        assert safe.outliers == n and safe.counts()["force"] == 1
     # the monitor agrees (a real over-force loads both channels): stop at once
     safe = SafeRobot(_Scripted(press + [55.0], [30.0] * 5 + [52.0]))
     with pytest.raises(SafetyError):

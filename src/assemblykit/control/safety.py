@@ -33,7 +33,11 @@ command and at every sensor sample while the robot runs:
   over-force loads both channels, so the monitor's own limit still stops it; the skip
   costs a reaction only when the monitor is wrong at the same moment, and then at most
   ``outlier_samples`` samples. Before this every 25 N spike during a 30 N press stopped
-  the trial (``assemblykit faults``, fault ``spike``: success 0 at both levels).
+  the trial (``assemblykit faults``, fault ``spike``: success 0 at both levels). Two
+  skipped samples, not one: independent spikes at a rate ``p`` per sample come in pairs at
+  ``p**2`` per sample, at the fault's level 1 (``p = 0.02``, 500 Hz) once per 5 s, so half
+  the 4 s spiral trials met a pair and stopped with one skipped sample (success 0.47, 53
+  force stops of 100); triplets come once per 250 s.
 
 A violation is never clipped away: it is recorded as a :class:`SafetyEvent`, the robot
 retracts ``retract_mm`` straight up at ``retract_speed_mm_s`` and
@@ -89,7 +93,7 @@ class SafetyLimits:
         max_force_n - force_margin_n``, ``rise`` the increase of ``|F|`` over the largest
         of the previous three samples (0 when not rising; a one-sample dip of contact
         chatter is not a rise). ``force_predict_samples=0`` checks ``|F|`` alone.
-    outlier_samples : int, default 1
+    outlier_samples : int, default 2
         Consecutive F/T samples the force stop may skip as outliers, and only while the
         independent force monitor contradicts them (module docstring); 0 never skips.
         Without ``force_monitor()`` nothing is skipped.
@@ -106,7 +110,7 @@ class SafetyLimits:
     monitor_margin_n: float = 1.0
     force_margin_n: float = 1.5
     force_predict_samples: int = 1
-    outlier_samples: int = 1
+    outlier_samples: int = 2
 
     def __post_init__(self) -> None:
         m = self.mismatch_samples
