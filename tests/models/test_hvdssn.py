@@ -344,3 +344,101 @@ def test_trunk_weights_come_from_a_local_safetensors_file(data, tmp_path):
     save_file({"stem.0.weight": torch.zeros(1)}, str(tmp_path / "bad.safetensors"))
     with pytest.raises(ConfigError, match="visual_weights"):
         HVDSSNRegressor(visual_weights=str(tmp_path / "bad.safetensors"), **COMMON).fit(X, y)
+
+
+def _grid_config(grid: int, **kw):
+    import dataclasses
+
+    return dataclasses.replace(CONFIGS["tiny"], pool_grid=grid, **kw)
+
+
+def _tiny_graph(grid: int, size: int = 64, **kw):
+    from assemblykit.models._hvdssn import HVDSSNGraph
+
+    torch.manual_seed(0)
+    return HVDSSNGraph(
+        "convnext", "seresnet50", "bilstm", "gated", _grid_config(grid, **kw),
+        n_features=16, image_size=size,
+    )  # fmt: skip
+
+
+def test_pool_grid_keeps_where_the_features_are():
+    # tiny ConvNeXt at 64 px: a 2 x 2 last feature map (stride 32)
+    gap, grid = _tiny_graph(1), _tiny_graph(2)
+    assert gap.visual.grid == 1 and grid.visual.grid == 2
+    width = CONFIGS["tiny"].convnext_dims[-1]
+    assert gap.visual.project.in_features == 2 * width  # two camera views
+    assert grid.visual.project.in_features == 2 * width * 4
+    # the grid is capped at the map's side: the SE-ResNet tactile map at 32 px is 1 x 1
+    assert grid.tactile.grid == 1
+    pixels = np.random.default_rng(5).integers(0, 256, (3, 3, 64, 64), dtype=np.uint8)
+    x = grid.camera_preprocess(torch.as_tensor(pixels))
+    with torch.no_grad():
+        fmap = grid.visual._feature_map(x)
+        assert tuple(fmap.shape[-2:]) == (2, 2)
+        mirrored = fmap.flip(-1)  # the same features, left and right swapped
+        # global pooling cannot tell the two apart; the grid can
+        gap.visual.grid = 1
+        np.testing.assert_allclose(
+            gap.visual.pool(fmap).numpy(), gap.visual.pool(mirrored).numpy(), atol=1e-5
+        )
+        assert (grid.visual.pool(fmap) - grid.visual.pool(mirrored)).abs().max() > 1e-2
+        # the grid's cells are the pooled quadrants, normalised like the trunk's head
+        quadrant = grid.visual.trunk.head.norm(fmap[:, :, :1, 1:])  # top right
+        cells = grid.visual.pool(fmap).reshape(3, 2, 2, width)
+        np.testing.assert_allclose(cells[:, 0, 1].numpy(), quadrant[:, :, 0, 0].numpy(), atol=1e-5)
+        # at 128 px (4 x 4 map) each cell averages a 2 x 2 window
+        big = _tiny_graph(2, size=128)
+        assert big.visual.grid == 2 and big.visual.window == (2, 2)
+        pixels = np.random.default_rng(6).integers(0, 256, (2, 3, 128, 128), dtype=np.uint8)
+        fmap = big.visual._feature_map(big.camera_preprocess(torch.as_tensor(pixels)))
+        assert tuple(fmap.shape[-2:]) == (4, 4)
+        window = fmap[:, :, 2:, :2].mean(dim=(-2, -1), keepdim=True)  # bottom left
+        cells = big.visual.pool(fmap).reshape(2, 2, 2, width)
+        np.testing.assert_allclose(
+            cells[:, 1, 0].numpy(), big.visual.trunk.head.norm(window)[:, :, 0, 0].numpy(),
+            atol=1e-5,
+        )  # fmt: skip
+        # grid 1 is exactly the trunk's own global pooling (the paper's GAP + head norm)
+        np.testing.assert_allclose(
+            gap.visual.pool(gap.visual._feature_map(x)).numpy(),
+            gap.visual.trunk(x).numpy(), atol=1e-5,
+        )  # fmt: skip
+
+
+def test_saved_model_loads_with_the_config_it_was_trained_with(data, tmp_path, monkeypatch):
+    import dataclasses
+
+    from assemblykit.models import _hvdssn
+
+    X, y, groups = data
+    X64 = np.tile(X, (1, 1, 2, 2))
+    monkeypatch.setitem(_hvdssn.CONFIGS, "tiny", _grid_config(2))
+    est = HVDSSNRegressor(max_epochs=1, image_size=64, **COMMON).fit(X64, y, sequence_ids=groups)
+    assert est.net_.module_.visual.grid == 2
+    save_hvdssn(est, tmp_path / "m")
+    doc = json.loads((tmp_path / "m" / "model.json").read_text())
+    assert doc["config"]["pool_grid"] == 2
+    # the named config's default changes afterwards: the saved sizes still rebuild the graph
+    monkeypatch.setitem(_hvdssn.CONFIGS, "tiny", _grid_config(1))
+    loaded = load_hvdssn(tmp_path / "m")
+    assert loaded.net_.module_.visual.grid == 2 and loaded.config_.pool_grid == 2
+    np.testing.assert_array_equal(loaded.predict(X64), est.predict(X64))
+    onnx = HVDSSNOnnxStep(export_step_onnx(est, tmp_path / "grid.onnx", example=X64[:2]))
+    assert onnx.info["parity"]["prediction_max_rel_error"] <= 1e-4
+    # a model.json written before the field existed loads with the old (GAP) behaviour
+    gap = HVDSSNRegressor(max_epochs=1, image_size=64, **COMMON).fit(X64, y)
+    save_hvdssn(gap, tmp_path / "old")
+    old = json.loads((tmp_path / "old" / "model.json").read_text())
+    for key in ("pool_grid", "convnext_output_stride"):
+        del old["config"][key]
+    (tmp_path / "old" / "model.json").write_text(json.dumps(old))
+    monkeypatch.setitem(_hvdssn.CONFIGS, "tiny", _grid_config(2))
+    back = load_hvdssn(tmp_path / "old")
+    assert back.net_.module_.visual.grid == 1
+    np.testing.assert_array_equal(back.predict(X64), gap.predict(X64))
+    bad = dict(old, config={**old["config"], "no_such_field": 1})
+    (tmp_path / "old" / "model.json").write_text(json.dumps(bad))
+    with pytest.raises(FormatError, match="config"):
+        load_hvdssn(tmp_path / "old")
+    assert dataclasses.asdict(CONFIGS["paper"])["pool_grid"] == 1

@@ -90,6 +90,73 @@ learns from the first epoch) is still ahead: after 10 epochs, test MAE of dz 0.2
 ConvNeXt, 0.19 for ResNet-50, 0.34 for the median predictor; dx, dy and the rotations stay
 at the median predictor's for both (issue 7, helper H1's report).
 
+Spatial pooling (``HVDSSNConfig.pool_grid``, ``convnext_output_stride``; an option this
+package adds, 1 and 32 = the paper's GAP and ConvNeXt in every named config). Each trunk's
+last feature map can be pooled to a g x g grid (capped at the map's side; each cell
+normalised over the channels like the GAP vector, flattened, then the projection to K) so
+that *where* a feature is survives the pooling; ``convnext_output_stride=16`` runs
+ConvNeXt's last stage dilated at the third stage's resolution (same weights, a 4 x 4 map at
+64 px instead of 2 x 2). Motivation, measured on ``simulate caec`` data (400 episodes x 6,
+128 px rendered, fovy 34°, camera 95 mm from the connector axis): 2 * 95 * tan 17° = 58 mm
+of scene height at the axis, 0.45 mm per pixel at 128 px, 0.91 at 64, 1.8 at 32, while the
+deviations are small (test std 0.42-0.57 mm, 0.90-1.08°; the median predictor's MAE 0.29-0.35
+mm, 0.65-0.67°): a deviation moves the male and the background by about one pixel or less
+at 64 px. The information is in the images: a ridge regression on the camera pixel
+differences cur - ref (episode-grouped split, seed 0, alpha chosen on an inner episode
+split) reaches test MAE (dx dy dz mm, rx ry rz deg) 0.242 0.194 0.184 0.282 0.387 0.524 at
+64 px and 0.214 0.186 0.172 0.266 0.351 0.486 at 32 px, against the median predictor's
+0.350 0.291 0.339 0.645 0.670 0.657. A ridge probe of the *untrained* cpu ConvNeXt's pooled
+features (cur - ref, both cameras) keeps more of it with the grid (ratio to the median
+predictor's MAE, mean of the 6 axes): GAP 0.868, grid 2 0.826, output stride 16 + grid 4
+0.803 (rx 0.80 -> 0.71 -> 0.70, dz 0.69 -> 0.59 -> 0.59; dx 0.96 -> 0.95 -> 0.89). Trained,
+it does not help. Test MAE after 8 epochs (``"cpu"`` config, Adam lr 1e-3, batch 16,
+``random_state=0``, ``fit(X[tr], y[tr], sequence_ids=episode[tr])`` on the train + val
+part of ``assemblykit.data.train_val_test_split(n, (6, 2, 2), groups=episode,
+random_state=0)``, ``predict(X[te], sequence_ids=episode[te])``; images pre-resized to 64 px
+with the graph's antialiased bilinear resize; one run each, one CPU thread, 3-6 min):
+
+    ======================================  =====  =====  =====  =====  =====  =====
+    variant                                  dx     dy     dz     rx     ry     rz
+    ======================================  =====  =====  =====  =====  =====  =====
+    median predictor                        0.350  0.291  0.339  0.645  0.670  0.657
+    hvdssn, GAP (the cpu config)            0.348  0.295  0.275  0.653  0.678  0.656
+    hvdssn, pool_grid 2                     0.348  0.296  0.281  0.651  0.669  0.653
+    hvdssn, output stride 16, pool_grid 4   0.351  0.295  0.278  0.650  0.671  0.660
+    hvdssn, GAP, no softmax                 0.352  0.297  0.208  0.647  0.672  0.655
+    hvdssn, pool_grid 2, no softmax         0.348  0.295  0.279  0.647  0.675  0.656
+    vision only, FC head, no softmax, GAP   0.354  0.292  0.343  0.640  0.672  0.661
+    the same, pool_grid 2                   0.352  0.290  0.343  0.629  0.706  0.657
+    the same, pool_grid 2, 20 epochs        0.357  0.305  0.298  0.648  0.674  0.665
+    ======================================  =====  =====  =====  =====  =====  =====
+
+Every variant stays at the median predictor on dx, dy and the rotations; what dz they learn
+comes from the tactile stream (these vision-only models do not learn dz in 8 epochs). The
+vision-only models barely fit their *training* data (train loss 2.07 -> 2.04 in 8 epochs),
+so the bottleneck is the training of the visual stream in this budget, not what the pooling
+keeps; a vision-only model with the trunk frozen at its initialisation fits faster than one
+that trains it (train loss 1.92 after 8 epochs). What did make the visual stream learn, as
+a diagnostic outside this module's graph: the step input reparametrised as ``[fused_cur -
+fused_ref, fused_ref]`` (the same information, an invertible linear map of ``[fused_cur,
+fused_ref]``, so that the head need not discover the subtraction under the episode's shared
+appearance, male position and camera mount variation). Vision only, FC head, no softmax,
+8 epochs, ratio to the median predictor's MAE (dx dy dz rx ry rz): GAP 0.94 0.95 0.60 0.96
+0.99 0.99; pool_grid 2 1.01 1.05 0.72 0.52 0.93 1.02; output stride 16 + pool_grid 4 0.99
+1.02 0.69 0.69 0.88 1.01 (train loss after 8 epochs 1.77, 1.71, 1.61); with
+``random_state=1`` GAP 0.99 0.94 0.72 1.04 1.06 1.02, pool_grid 2 0.89 1.00 0.61 0.84 0.92
+0.99 (means of the six: GAP 0.905 and 0.963, grid 2 0.874 and 0.877). Once the visual
+stream learns at all, the grid helps the rotations (in both seeds) and the mean, but it is
+still far from the pixel ridge and none of it reaches the full model below. With the full ``hvdssn``
+(BiLSTM, softmax, gated tactile fusion) the reparametrisation changed nothing on dx, dy and
+the rotations in 8 epochs (GAP 0.349 0.292 0.243 0.648 0.674 0.656; pool_grid 2 0.349 0.293
+0.252 0.652 0.670 0.654). The grid is therefore left off (1) in ``"cpu"`` too. Grid 2 costs
+0.15 M parameters (cpu config: 1.69 M in all) and little ``predict_step`` time: batch 1, one
+thread, reference features cached, 200 steps on a shared 2-core machine, p50 / p99 8.38 /
+8.75 ms with GAP, 8.45 / 8.78 ms with grid 2, 10.2 / 10.7 ms with output stride 16 + grid 4
+(10.5 / 11.0, 10.8 / 11.3, 14.1 / 14.6 ms when the reference is encoded too). Even the GAP
+cpu config is at the 8 ms of a 125 Hz cycle there: about 3.6 ms for the two camera images'
+ConvNeXt, 2.0 ms for the tactile SE-ResNet, 1.0 ms for the length-1 BiLSTM and FC head,
+the rest Python and checks.
+
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
 :data:`FUSIONS` ("vision": v only, the tactile stream is not built; "tactile": h only;
@@ -199,6 +266,14 @@ class HVDSSNConfig:
     tactile_image_size : int
         Side the tactile images are resized to (they are an interpolated 8 x 4 taxel map,
         so a small side loses nothing).
+    pool_grid : int, default 1
+        Each trunk's last feature map is pooled (the trunk's own pooling type) to a
+        ``g x g`` grid, at most the map's side, before the projection to K; 1 is global
+        pooling, the paper's (module docstring, "Spatial pooling"; off in every named
+        config). ONNX export needs g to divide the map's sides (fixed pooling windows).
+    convnext_output_stride : int, default 32
+        timm ``ConvNeXt(output_stride=)``: 16 keeps the last stage at the third stage's
+        resolution (dilated, same weights); 32 is the paper's ConvNeXt.
     """
 
     name: str
@@ -211,6 +286,8 @@ class HVDSSNConfig:
     vgg_config: str
     drop_path_rate: float
     tactile_image_size: int
+    pool_grid: int = 1
+    convnext_output_stride: int = 32
 
 
 CONFIGS: dict[str, HVDSSNConfig] = {
@@ -252,7 +329,7 @@ def _convnext(cfg: HVDSSNConfig) -> nn.Module:
 
     return ConvNeXt(
         depths=cfg.convnext_depths, dims=cfg.convnext_dims, num_classes=0,
-        drop_path_rate=cfg.drop_path_rate,
+        drop_path_rate=cfg.drop_path_rate, output_stride=cfg.convnext_output_stride,
     )  # fmt: skip
 
 
@@ -284,18 +361,88 @@ _OWN_NORM = ("convnext",)
 
 class StreamEncoder(nn.Module):
     """``(m * views, 3, S, S) -> (m, K)``: trunk, pooled features (LayerNorm if asked and the
-    trunk has none), the ``views`` images of one observation concatenated, linear to K."""
+    trunk has none), the ``views`` images of one observation concatenated, linear to K.
 
-    def __init__(self, trunk: nn.Module, views: int, n_features: int, layer_norm: bool):
+    ``grid`` g > 1 (:attr:`HVDSSNConfig.pool_grid`): the trunk's last feature map is pooled
+    to ``g' x g'`` cells, ``g' = min(g, map side at image_size)``, with the trunk's own
+    pooling type (average or max), each cell normalised over the channels (the trunk's head
+    norm or the added LayerNorm), then flattened (channels x cells) per view. ``g' = 1`` is
+    the trunk's own global-pooled forward, exactly."""
+
+    def __init__(
+        self, trunk: nn.Module, views: int, n_features: int, layer_norm: bool,
+        grid: int = 1, image_size: int | None = None,
+    ):  # fmt: skip
         super().__init__()
         self.trunk = trunk
         width = siamese._trunk_features(trunk)
         self.views = views
+        self.grid = 1
+        self.window: tuple[int, int] | None = None
+        if grid > 1:
+            if not image_size:
+                raise ConfigError("pool_grid > 1 needs a fixed image_size")
+            map_width, (h, w) = self._map_shape(int(image_size))
+            self.grid = min(int(grid), h, w)
+            if self.grid > 1:
+                width = map_width
+                # fixed windows when they tile the map (exportable to ONNX), else adaptive
+                tiles = h % self.grid == 0 and w % self.grid == 0
+                self.window = (h // self.grid, w // self.grid) if tiles else None
+        self.cells = self.grid * self.grid
+        self.pool_max = self._pool_type() == "max"
         self.norm = nn.LayerNorm(width) if layer_norm else nn.Identity()
-        self.project = nn.Linear(views * width, n_features)
+        self.project = nn.Linear(views * width * self.cells, n_features)
+
+    def _feature_map(self, x: torch.Tensor) -> torch.Tensor:
+        z = self.trunk.forward_features(x)
+        pre = getattr(self.trunk, "pre_logits", None)  # VGG's ConvMlp acts on the map
+        if pre is not None and not isinstance(pre, nn.Identity):
+            z = pre(z)
+        return z
+
+    def _map_shape(self, size: int) -> tuple[int, tuple[int, int]]:
+        """(channels, (h, w)) of the trunk's last feature map for ``size`` px inputs."""
+        param = next(self.trunk.parameters())
+        was = self.trunk.training
+        self.trunk.eval()
+        with torch.no_grad():
+            z = self._feature_map(torch.zeros(1, 3, size, size, device=param.device))
+        self.trunk.train(was)
+        return int(z.shape[1]), (int(z.shape[-2]), int(z.shape[-1]))
+
+    def _pool_type(self) -> str:
+        pool = getattr(self.trunk, "global_pool", None)
+        if not isinstance(pool, nn.Module):
+            pool = getattr(getattr(self.trunk, "head", None), "global_pool", None)
+        return getattr(pool, "pool_type", "avg") or "avg"
+
+    def _head_norm(self) -> nn.Module:
+        head = getattr(self.trunk, "head", None)
+        return getattr(head, "norm", None) or nn.Identity()
+
+    def pool(self, fmap: torch.Tensor) -> torch.Tensor:
+        """Last feature map ``(m, C, h, w)`` -> per-image features ``(m, C g'^2)``: pooled
+        to the grid, each cell normalised over the channels, flattened (channels x cells)."""
+        functional = nn.functional
+        if self.window is not None and tuple(fmap.shape[-2:]) == tuple(
+            self.grid * k for k in self.window
+        ):
+            pool = functional.max_pool2d if self.pool_max else functional.avg_pool2d
+            cells = pool(fmap, self.window, self.window)
+        elif self.pool_max:
+            cells = functional.adaptive_max_pool2d(fmap, self.grid)
+        else:
+            cells = functional.adaptive_avg_pool2d(fmap, self.grid)
+        cells = self._head_norm()(cells)  # timm ConvNeXt: LayerNorm2d over the channels
+        cells = self.norm(cells.permute(0, 2, 3, 1))  # (m, g, g, C), the added LayerNorm
+        return cells.flatten(1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        z = self.norm(self.trunk(x))
+        if self.grid == 1:  # the trunk's own global pooling (the paper's GAP)
+            z = self.norm(self.trunk(x))
+        else:
+            z = self.pool(self._feature_map(x))
         return self.project(z.reshape(-1, self.views * z.shape[-1]))
 
 
@@ -478,14 +625,17 @@ class HVDSSNGraph(nn.Module):
         self.tactile_preprocess = ImagePreprocess(
             min(image_size, config.tactile_image_size) if image_size else None
         )
-        self.visual = (
-            StreamEncoder(ENCODERS[visual](config), 2, k, visual not in _OWN_NORM)
-            if fusion != "tactile"
-            else None
-        )
-        # §3.2.1: the tactile stream is GAP then FC (no LayerNorm)
+        self.visual = None
+        if fusion != "tactile":
+            trunk = ENCODERS[visual](config)
+            own_norm = visual in _OWN_NORM
+            self.visual = StreamEncoder(trunk, 2, k, not own_norm, config.pool_grid, image_size)
+        # §3.2.1: the tactile stream is GAP (or the pool grid) then FC (no LayerNorm)
+        tactile_size = min(image_size, config.tactile_image_size) if image_size else None
         self.tactile = (
-            StreamEncoder(ENCODERS[tactile](config), 1, k, False) if fusion != "vision" else None
+            StreamEncoder(ENCODERS[tactile](config), 1, k, False, config.pool_grid, tactile_size)
+            if fusion != "vision"
+            else None
         )
         self.fusion = FUSIONS[fusion](k, n_outputs)
         self.head = HEADS[head](k, n_outputs, softmax_output)
@@ -859,10 +1009,13 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         size = cfg.image_size if self.image_size is None else int(self.image_size)
         return cfg, k, size
 
-    def build_graph(self, n_outputs: int = 6) -> HVDSSNGraph:
-        """The untrained graph (parameter counts, tests)."""
+    def build_graph(self, n_outputs: int = 6, config: HVDSSNConfig | None = None) -> HVDSSNGraph:
+        """The untrained graph (parameter counts, tests); ``config`` replaces the named
+        config's sizes (a saved model's, see :func:`load_hvdssn`)."""
         check_params(self, _HV_RULES)
         cfg, k, size = self._resolved()
+        if config is not None:
+            cfg = config
         return HVDSSNGraph(
             self.visual_encoder, self.tactile_encoder, self.head, self.fusion, cfg,
             n_features=k, image_size=size, n_outputs=n_outputs,
@@ -1151,14 +1304,16 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         image_shape: tuple[int, int, int],
         state_dict: dict[str, torch.Tensor],
         history: list[dict[str, Any]] | None = None,
+        config: HVDSSNConfig | None = None,
     ) -> HVDSSNRegressor:
-        """Rebuild a fitted estimator from saved weights (used by :func:`load_hvdssn`)."""
+        """Rebuild a fitted estimator from saved weights (used by :func:`load_hvdssn`);
+        ``config``: the sizes it was trained with (default: its named config's now)."""
         check_params(self, _HV_RULES)
-        self.config_ = resolve_config(self.config, bool(self.quick))
+        self.config_ = resolve_config(self.config, bool(self.quick)) if config is None else config
         self.n_outputs_ = int(n_outputs)
         self.image_shape_ = tuple(int(v) for v in image_shape)
         self.n_features_in_ = int(np.prod(self.image_shape_))
-        module = self.build_graph(self.n_outputs_)
+        module = self.build_graph(self.n_outputs_, self.config_)
         module.load_state_dict(state_dict, strict=True)
         net = self._make_net(module, [], max_epochs=1, train_split=None)
         net.initialize()
@@ -1222,16 +1377,35 @@ def save_hvdssn(estimator: HVDSSNRegressor, directory: str | os.PathLike) -> Pat
     return directory
 
 
+def _saved_config(doc: Any, where: Path) -> HVDSSNConfig | None:
+    """The :class:`HVDSSNConfig` recorded in ``model.json`` (fields added since it was
+    written take their defaults, which are the earlier behaviour); None if absent."""
+    if doc is None:
+        return None
+    path = where.parent / _persist.CONFIG_FILE
+    names = {f.name for f in dataclasses.fields(HVDSSNConfig)}
+    if not isinstance(doc, dict) or not set(doc) <= names:
+        raise FormatError(f"{path}: field 'config' is not an HV-DSSN config")
+    try:
+        return HVDSSNConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in doc.items()})
+    except TypeError as exc:
+        raise FormatError(f"{path}: field 'config': {exc}") from None
+
+
 def load_hvdssn(directory: str | os.PathLike) -> HVDSSNRegressor:
-    """Load a model saved by :func:`save_hvdssn` (no code is run from the files)."""
+    """Load a model saved by :func:`save_hvdssn` (no code is run from the files). The graph
+    is rebuilt with the sizes recorded in its ``model.json`` (``config``), so a model saved
+    before a change of a named config's defaults (e.g. the ``"cpu"`` ``pool_grid``) loads
+    as it was trained."""
     fields = {"n_outputs": int, "image_shape": list}
     config, est, state, weights = _persist.read_torch_dir(
         Path(directory), SAVED_KIND, fields, HVDSSNRegressor, "an HV-DSSN regressor"
     )
     try:
         return est.restore(
-            config["n_outputs"], tuple(config["image_shape"]), state, history=config.get("history")
-        )
+            config["n_outputs"], tuple(config["image_shape"]), state,
+            history=config.get("history"), config=_saved_config(config.get("config"), weights),
+        )  # fmt: skip
     except RuntimeError as exc:
         raise FormatError(
             f"{weights}: weights do not fit model {config['name']!r}: {exc}"
