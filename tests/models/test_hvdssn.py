@@ -430,7 +430,7 @@ def test_saved_model_loads_with_the_config_it_was_trained_with(data, tmp_path, m
     gap = HVDSSNRegressor(max_epochs=1, image_size=64, **COMMON).fit(X64, y)
     save_hvdssn(gap, tmp_path / "old")
     old = json.loads((tmp_path / "old" / "model.json").read_text())
-    for key in ("pool_grid", "convnext_output_stride"):
+    for key in ("pool_grid", "convnext_output_stride", "step_input"):
         del old["config"][key]
     (tmp_path / "old" / "model.json").write_text(json.dumps(old))
     monkeypatch.setitem(_hvdssn.CONFIGS, "tiny", _grid_config(2))
@@ -442,3 +442,30 @@ def test_saved_model_loads_with_the_config_it_was_trained_with(data, tmp_path, m
     with pytest.raises(FormatError, match="config"):
         load_hvdssn(tmp_path / "old")
     assert dataclasses.asdict(CONFIGS["paper"])["pool_grid"] == 1
+
+
+def test_difference_step_input_is_cur_minus_ref_then_ref(data, tmp_path, monkeypatch):
+    from assemblykit.models import _hvdssn
+
+    concat, diff = _tiny_graph(1), _tiny_graph(1, step_input="difference")
+    diff.load_state_dict(concat.state_dict())  # the same weights: only the step input differs
+    X, y, groups = data
+    ref, cur = concat.encode(torch.as_tensor(X[:4]))
+    ctx = torch.zeros(4, 6)
+    with torch.no_grad():
+        a, ga = concat.pair(ref, cur, ctx)
+        b, gb = diff.pair(ref, cur, ctx)
+    k = concat.n_features
+    np.testing.assert_allclose(b[:, :k].numpy(), (a[:, :k] - a[:, k:]).numpy(), atol=1e-6)
+    np.testing.assert_array_equal(b[:, k:].numpy(), a[:, k:].numpy())
+    np.testing.assert_array_equal(ga.numpy(), gb.numpy())  # the gates see the same context
+    with pytest.raises(ConfigError, match="step_input"):
+        _grid_config(1, step_input="sum")
+    # saved and loaded with it (model.json records it)
+    monkeypatch.setitem(_hvdssn.CONFIGS, "tiny", _grid_config(1, step_input="difference"))
+    est = HVDSSNRegressor(max_epochs=1, **COMMON).fit(X, y, sequence_ids=groups)
+    save_hvdssn(est, tmp_path / "d")
+    monkeypatch.setitem(_hvdssn.CONFIGS, "tiny", _grid_config(1))
+    back = load_hvdssn(tmp_path / "d")
+    assert back.net_.module_.difference and back.config_.step_input == "difference"
+    np.testing.assert_array_equal(back.predict(X, sequence_ids=groups), est.predict(X, sequence_ids=groups))

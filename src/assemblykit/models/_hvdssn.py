@@ -91,8 +91,8 @@ ConvNeXt, 0.19 for ResNet-50, 0.34 for the median predictor; dx, dy and the rota
 at the median predictor's for both (issue 7, helper H1's report).
 
 Spatial pooling (``HVDSSNConfig.pool_grid``, ``convnext_output_stride``; an option this
-package adds, 1 and 32 = the paper's GAP and ConvNeXt in every named config). Each trunk's
-last feature map can be pooled to a g x g grid (capped at the map's side; each cell
+package adds, 1 and 32 = the paper's GAP and ConvNeXt; ``"cpu"`` uses a 2 x 2 grid).
+Each trunk's last feature map can be pooled to a g x g grid (capped at the map's side; each cell
 normalised over the channels like the GAP vector, flattened, then the projection to K) so
 that *where* a feature is survives the pooling; ``convnext_output_stride=16`` runs
 ConvNeXt's last stage dilated at the third stage's resolution (same weights, a 4 x 4 map at
@@ -148,7 +148,8 @@ stream learns at all, the grid helps the rotations (in both seeds) and the mean,
 still far from the pixel ridge and none of it reaches the full model below. With the full ``hvdssn``
 (BiLSTM, softmax, gated tactile fusion) the reparametrisation changed nothing on dx, dy and
 the rotations in 8 epochs (GAP 0.349 0.292 0.243 0.648 0.674 0.656; pool_grid 2 0.349 0.293
-0.252 0.652 0.670 0.654). The grid is therefore left off (1) in ``"cpu"`` too. Grid 2 costs
+0.252 0.652 0.670 0.654). The grid alone is therefore no reason to use it; with the
+difference step input below (in ``"cpu"``) it helped the rotations in both seeds. Grid 2 costs
 0.15 M parameters (cpu config: 1.69 M in all) and little ``predict_step`` time: batch 1, one
 thread, reference features cached, 200 steps on a shared 2-core machine, p50 / p99 8.38 /
 8.75 ms with GAP, 8.45 / 8.78 ms with grid 2, 10.2 / 10.7 ms with output stride 16 + grid 4
@@ -156,6 +157,24 @@ thread, reference features cached, 200 steps on a shared 2-core machine, p50 / p
 cpu config is at the 8 ms of a 125 Hz cycle there: about 3.6 ms for the two camera images'
 ConvNeXt, 2.0 ms for the tactile SE-ResNet, 1.0 ms for the length-1 BiLSTM and FC head,
 the rest Python and checks.
+
+Step input (``HVDSSNConfig.step_input``; ``"concat"`` = ``[fused_cur, fused_ref]``, the
+paper's as we read §3.3, in ``"paper"`` and ``"tiny"``; ``"difference"`` = ``[fused_cur -
+fused_ref, fused_ref]``, with ``pool_grid=2``, in ``"cpu"``, a deviation of the CPU config).
+The two carry the same information (an invertible linear map of each other), but what the
+camera features of one episode share (lighting, textures, the male's and the cameras'
+placement) is far larger than what the deviation changes in them, and the head has to find
+the subtraction under it. On 6,000 ``simulate caec`` samples (1,000 episodes x 6, 64 px,
+grasp settled 0.6 s; same split and training as the table above but 10 epochs on the
+4,800 train + val samples, one run, seed 0), vision only, FC head, no softmax, pool_grid 2,
+test MAE ratio to the median predictor (dx dy dz rx ry rz): ``"concat"`` 1.00 1.00 0.96
+0.91 1.01 1.00 (train loss 2.09 -> 2.03), ``"difference"`` 0.83 0.57 0.48 0.43 0.72 1.01
+(2.06 -> 1.25, still falling; MAE 0.277 0.178 0.158 mm, 0.286 0.501 0.650 deg). A ridge
+regression on the pixel differences of the same data at 32 px: cameras 0.68 0.62 0.55 0.39
+0.55 0.56, cameras and tactile images 0.67 0.62 0.54 0.40 0.55 0.40 (rz is the tactile
+stream's). The full ``hvdssn`` (gated fusion, BiLSTM, softmax) with ``"difference"`` and
+pool_grid 2 learns only dz in those 10 epochs (0.99 1.01 0.51 1.00 1.00 1.00; train loss
+4.09 -> 3.72).
 
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
@@ -171,8 +190,8 @@ Sizes (:data:`CONFIGS`): ``"paper"`` is K = 1024, 256 px, ConvNeXt-B (depths 3-3
 128-1024, DropPath 0.1 as §3.2.1 mentions), SE-ResNet-50 / ResNet-50 (timm's ``seresnet50``
 / ``resnet50`` layers) and VGG-16 (seed 003's, 4096-unit pre-logits): 158.2 M parameters in
 all for ``hvdssn``; ``"cpu"`` K = 128, 64 px camera and 32 px tactile images, a ConvNeXt of
-depths 1-1-3-1 and widths 24-48-96-192, one SE-bottleneck per stage of widths 8-64 (1.54 M
-parameters for ``hvdssn``); ``"tiny"`` (tests) K = 16, 32 px. timm trunks are built with
+depths 1-1-3-1 and widths 24-48-96-192, one SE-bottleneck per stage of widths 8-64, a 2 x 2
+pooling grid and the difference step input (1.69 M parameters for ``hvdssn``); ``"tiny"`` (tests) K = 16, 32 px. timm trunks are built with
 random weights; ``visual_weights`` / ``tactile_weights`` name a local safetensors state dict
 of the trunk to start from (nothing is downloaded).
 """
@@ -244,6 +263,10 @@ PREDICT_BATCH = 64
 STATS_SAMPLES = 512
 
 
+#: The head's step inputs (:attr:`HVDSSNConfig.step_input`).
+STEP_INPUTS = ("concat", "difference")
+
+
 @dataclasses.dataclass(frozen=True)
 class HVDSSNConfig:
     """Size of an HV-DSSN.
@@ -269,11 +292,16 @@ class HVDSSNConfig:
     pool_grid : int, default 1
         Each trunk's last feature map is pooled (the trunk's own pooling type) to a
         ``g x g`` grid, at most the map's side, before the projection to K; 1 is global
-        pooling, the paper's (module docstring, "Spatial pooling"; off in every named
-        config). ONNX export needs g to divide the map's sides (fixed pooling windows).
+        pooling, the paper's (module docstring, "Spatial pooling"; 2 in ``"cpu"``, 1 in
+        the others). ONNX export needs g to divide the map's sides (fixed pooling windows).
     convnext_output_stride : int, default 32
         timm ``ConvNeXt(output_stride=)``: 16 keeps the last stage at the third stage's
         resolution (dilated, same weights); 32 is the paper's ConvNeXt.
+    step_input : {"concat", "difference"}, default "concat"
+        The head's step input: ``[fused_cur, fused_ref]`` (our reading of §3.3) or
+        ``[fused_cur - fused_ref, fused_ref]``, the same information through an invertible
+        linear map, so that the head need not find the subtraction under the appearance
+        the two observations share (module docstring, "Step input").
     """
 
     name: str
@@ -288,6 +316,11 @@ class HVDSSNConfig:
     tactile_image_size: int
     pool_grid: int = 1
     convnext_output_stride: int = 32
+    step_input: str = "concat"
+
+    def __post_init__(self) -> None:
+        if self.step_input not in STEP_INPUTS:
+            raise ConfigError(f"HVDSSNConfig.step_input must be one of {STEP_INPUTS}, got {self.step_input!r}")  # fmt: skip
 
 
 CONFIGS: dict[str, HVDSSNConfig] = {
@@ -297,10 +330,11 @@ CONFIGS: dict[str, HVDSSNConfig] = {
         (64, 128, 256, 512), "paper", 0.1, 256,
     ),
     # a CPU run in minutes: shallow and narrow ConvNeXt, one bottleneck per stage, 64 px
-    # cameras, 32 px tactile images
+    # cameras, 32 px tactile images; a 2 x 2 pooling grid and the difference step input
+    # (module docstring, "Step input")
     "cpu": HVDSSNConfig(
         "cpu", 128, 64, (1, 1, 3, 1), (24, 48, 96, 192), (1, 1, 1, 1), (8, 16, 32, 64),
-        "cpu", 0.0, 32,
+        "cpu", 0.0, 32, pool_grid=2, step_input="difference",
     ),
     # unit tests: seconds
     "tiny": HVDSSNConfig(
@@ -644,6 +678,7 @@ class HVDSSNGraph(nn.Module):
         self.step_weight = 0.0  # training loss weight of the length-1 passes (set by fit)
         #: forward's contexts: the model's own previous predictions (True) or ``context``
         self.own_context = True
+        self.difference = config.step_input == "difference"
 
     # -- encoders
 
@@ -691,10 +726,12 @@ class HVDSSNGraph(nn.Module):
         return self.fusion(v, h, self.standardise(context))
 
     def pair(self, ref, cur, context: torch.Tensor):
-        """Step inputs ``[fused_cur, fused_ref]`` ``(..., 2K)`` and the cur gates."""
+        """Step inputs ``(..., 2K)`` (``[fused_cur, fused_ref]``, or ``[fused_cur -
+        fused_ref, fused_ref]`` with ``step_input="difference"``) and the cur gates."""
         fused_ref, _ = self.fuse(*ref, None)
         fused_cur, gates = self.fuse(*cur, context)
-        return torch.cat([fused_cur, fused_ref], dim=-1), gates
+        first = fused_cur - fused_ref if self.difference else fused_cur
+        return torch.cat([first, fused_ref], dim=-1), gates
 
     def run_head(self, seq: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
         return self.head(seq, lengths) * self.target_scale + self.target_mean
@@ -1388,7 +1425,7 @@ def _saved_config(doc: Any, where: Path) -> HVDSSNConfig | None:
         raise FormatError(f"{path}: field 'config' is not an HV-DSSN config")
     try:
         return HVDSSNConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in doc.items()})
-    except TypeError as exc:
+    except (TypeError, ConfigError) as exc:
         raise FormatError(f"{path}: field 'config': {exc}") from None
 
 
