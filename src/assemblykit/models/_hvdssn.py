@@ -174,7 +174,9 @@ regression on the pixel differences of the same data at 32 px: cameras 0.68 0.62
 0.55 0.56, cameras and tactile images 0.67 0.62 0.54 0.40 0.55 0.40 (rz is the tactile
 stream's). The full ``hvdssn`` (gated fusion, BiLSTM, softmax) with ``"difference"`` and
 pool_grid 2 learns only dz in those 10 epochs (0.99 1.01 0.51 1.00 1.00 1.00; train loss
-4.09 -> 3.72).
+4.09 -> 3.72), and so does it without the softmax (1.00 1.00 0.58 1.00 1.02 1.00; 4.09 ->
+3.88): what keeps the camera stream from learning inside the full model (the BiLSTM head,
+the gates, the tactile stream's quicker dz) is not found yet.
 
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
