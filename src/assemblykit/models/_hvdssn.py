@@ -175,8 +175,9 @@ regression on the pixel differences of the same data at 32 px: cameras 0.68 0.62
 stream's). The full ``hvdssn`` (gated fusion, BiLSTM, softmax) with ``"difference"`` and
 pool_grid 2 learns only dz in those 10 epochs (0.99 1.01 0.51 1.00 1.00 1.00; train loss
 4.09 -> 3.72), and so does it without the softmax (1.00 1.00 0.58 1.00 1.02 1.00; 4.09 ->
-3.88): what keeps the camera stream from learning inside the full model (the BiLSTM head,
-the gates, the tactile stream's quicker dz) is not found yet.
+3.88). The head is much of it: vision only with the BiLSTM head (no softmax, difference,
+pool_grid 2) gives 0.97 0.93 0.45 1.00 0.93 1.00 against the FC head's 0.83 0.57 0.48 0.43
+0.72 1.01 above; the gates and the tactile stream are not yet separated from it.
 
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
