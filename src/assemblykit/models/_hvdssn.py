@@ -177,7 +177,10 @@ pool_grid 2 learns only dz in those 10 epochs (0.99 1.01 0.51 1.00 1.00 1.00; tr
 4.09 -> 3.72), and so does it without the softmax (1.00 1.00 0.58 1.00 1.02 1.00; 4.09 ->
 3.88). The head is much of it: vision only with the BiLSTM head (no softmax, difference,
 pool_grid 2) gives 0.97 0.93 0.45 1.00 0.93 1.00 against the FC head's 0.83 0.57 0.48 0.43
-0.72 1.01 above; the gates and the tactile stream are not yet separated from it.
+0.72 1.01 above, and the dual-stream model with the gates and the tactile stream but the FC
+head (``head="fc"``, no softmax, difference, pool_grid 2) learns: 0.74 0.56 0.46 0.53 0.88
+1.03 (MAE 0.248 0.173 0.149 mm, 0.350 0.614 0.659 deg). The BiLSTM head, not the gates or
+the tactile stream, is what holds the cameras back in this budget.
 
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
