@@ -662,16 +662,14 @@ class HVDSSNGraph(nn.Module):
         k = n_features
         self.n_features, self.n_outputs = k, n_outputs
         self.camera_preprocess = ImagePreprocess(image_size)
-        self.tactile_preprocess = ImagePreprocess(
-            min(image_size, config.tactile_image_size) if image_size else None
-        )
+        tactile_size = min(image_size, config.tactile_image_size) if image_size else None
+        self.tactile_preprocess = ImagePreprocess(tactile_size)
         self.visual = None
         if fusion != "tactile":
             trunk = ENCODERS[visual](config)
             own_norm = visual in _OWN_NORM
             self.visual = StreamEncoder(trunk, 2, k, not own_norm, config.pool_grid, image_size)
         # §3.2.1: the tactile stream is GAP (or the pool grid) then FC (no LayerNorm)
-        tactile_size = min(image_size, config.tactile_image_size) if image_size else None
         self.tactile = (
             StreamEncoder(ENCODERS[tactile](config), 1, k, False, config.pool_grid, tactile_size)
             if fusion != "vision"
