@@ -469,3 +469,59 @@ def test_difference_step_input_is_cur_minus_ref_then_ref(data, tmp_path, monkeyp
     back = load_hvdssn(tmp_path / "d")
     assert back.net_.module_.difference and back.config_.step_input == "difference"
     np.testing.assert_array_equal(back.predict(X, sequence_ids=groups), est.predict(X, sequence_ids=groups))
+
+
+def test_recurrent_head_starts_from_the_fc_warm_up(data, monkeypatch):
+    # the encoders and the fusion first train through a per-step FC head; the (Bi)LSTM head
+    # then starts from exactly those weights (module docstring, "Warm-up")
+    X, y, groups = data
+    calls = []
+    train = HVDSSNRegressor._train
+
+    def spy(self, module, epochs, *args):
+        start = {k: v.clone() for k, v in module.state_dict().items()}
+        net = train(self, module, epochs, *args)
+        calls.append((type(module.head).__name__, epochs, start, net.module_.state_dict()))
+        return net
+
+    monkeypatch.setattr(HVDSSNRegressor, "_train", spy)
+    est = HVDSSNRegressor(max_epochs=3, warmup_epochs=2, **COMMON).fit(X, y, sequence_ids=groups)
+    assert [(c[0], c[1]) for c in calls] == [("FCHead", 2), ("RecurrentHead", 1)]
+    (_, _, _, warm_end), (_, _, bilstm_start, _) = calls
+    shared = [k for k in bilstm_start if not k.startswith("head.")]
+    assert shared and all(torch.equal(bilstm_start[k], warm_end[k]) for k in shared)
+    assert [(r["epoch"], r["head"]) for r in est.history_] == [(1, "fc"), (2, "fc"), (3, "bilstm")]
+    assert type(est.net_.module_.head).__name__ == "RecurrentHead"
+
+    calls.clear()  # "auto": half the epochs; the FC head has none; one epoch has none
+    HVDSSNRegressor(max_epochs=4, **COMMON).fit(X, y, sequence_ids=groups)
+    assert [(c[0], c[1]) for c in calls] == [("FCHead", 2), ("RecurrentHead", 2)]
+    calls.clear()
+    HVDSSNRegressor(head="fc", max_epochs=2, warmup_epochs=1, **COMMON).fit(X, y)
+    assert [(c[0], c[1]) for c in calls] == [("FCHead", 2)]
+    calls.clear()
+    HVDSSNRegressor(max_epochs=1, **COMMON).fit(X, y)
+    assert [(c[0], c[1]) for c in calls] == [("RecurrentHead", 1)]
+
+    with pytest.raises(ConfigError, match="warmup_epochs=3 leaves no epoch"):
+        HVDSSNRegressor(max_epochs=3, warmup_epochs=3, **COMMON).fit(X, y)
+    with pytest.raises(ConfigError, match="warmup_epochs"):
+        HVDSSNRegressor(warmup_epochs=-1, **COMMON).fit(X, y)
+
+
+def test_a_tiny_bilstm_model_learns_an_image_function_after_the_warm_up():
+    # the same synthetic task as the FC test above, as sequences of 4 steps through the
+    # BiLSTM head, with the default warm-up (half the epochs through the FC head)
+    X, y = _synthetic(64, 0)
+    Xt, yt = _synthetic(32, 1)
+    groups = np.repeat(np.arange(16), 4)
+    est = HVDSSNRegressor(
+        softmax_output=False, max_epochs=40, lr=3e-3, batch_size=8, valid_fraction=0.0,
+        **COMMON,
+    )  # fmt: skip
+    est.fit(X, y, sequence_ids=groups)
+    assert [r["head"] for r in est.history_] == ["fc"] * 20 + ["bilstm"] * 20
+    pred = est.predict(Xt, sequence_ids=np.repeat(np.arange(8), 4))
+    rmse = np.sqrt(((pred - yt) ** 2).mean())
+    baseline = np.sqrt(((y.mean(axis=0) - yt) ** 2).mean())
+    assert rmse < 0.3 * baseline, (rmse, baseline)  # seen: 0.21

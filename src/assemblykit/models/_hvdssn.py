@@ -182,6 +182,24 @@ head (``head="fc"``, no softmax, difference, pool_grid 2) learns: 0.74 0.56 0.46
 1.03 (MAE 0.248 0.173 0.149 mm, 0.350 0.614 0.659 deg). The BiLSTM head, not the gates or
 the tactile stream, is what holds the cameras back in this budget.
 
+Warm-up (``warmup_epochs``, default ``"auto"``: half of ``max_epochs``; our addition, the
+text gives no training schedule and its encoders may have started from pretrained weights,
+which this package never downloads). Trained from scratch through the (Bi)LSTM head, the
+encoders learn nothing from the cameras: fed the features of the BiLSTM model above (the
+0.99 1.01 0.51 row) with the encoders frozen, a fresh fusion + FC head reaches only 0.89
+0.94 0.61 0.93 0.88 0.92 in 20 epochs, while a fresh fusion + BiLSTM head on the frozen
+features of the FC-head model reaches 0.53 0.44 0.36 0.35 0.42 1.01 (sequence pass; its
+length-1 pass 0.69 0.50 0.41 0.48 0.75 1.01). So the head can read good features; it cannot
+teach the encoders to make them. ``fit`` therefore first trains the encoders and the fusion
+through an :class:`FCHead` for ``warmup_epochs`` epochs (best validation epoch kept), hands
+every weight but the head's to the recurrent graph and trains that for the remaining
+epochs, encoders included. From the FC-head model above (10 epochs) then 10 epochs with the
+BiLSTM head (no softmax, lr 1e-3, batch 16, seed 0, same split): offline 0.60 0.45 0.37
+0.30 0.50 1.02 (MAE 0.200 0.139 0.121 mm, 0.202 0.352 0.659 deg), causal (the run-time
+chain) 0.63 0.48 0.39 0.40 0.62 1.02, against the FC head's 0.74 0.56 0.46 0.53 0.88 1.03
+and the pixel ridge's 0.67 0.62 0.54 0.40 0.55 0.40; train loss 3.64 -> 1.96, validation
+3.18 -> 2.31 (653 s). rz is still learned by none.
+
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
 :data:`FUSIONS` ("vision": v only, the tactile stream is not built; "tactile": h only;
@@ -218,7 +236,6 @@ import torch
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
-from skorch.callbacks import EarlyStopping, GradientNormClipping
 from skorch.helper import predefined_split
 from torch import nn
 
@@ -231,15 +248,14 @@ from assemblykit.models._siamese import (
     ImagePreprocess,
     _SequenceNet,
     _sequences,
-    _silent,
     sequences_per_batch,
 )
 from assemblykit.models._torch_base import (
     _COMMON_RULES,
     QUICK_MAX_EPOCHS,
     QUICK_PATIENCE,
+    _is_int,
     _plain,
-    _RecordLR,
     check_params,
     count_parameters,
     nonneg_real,
@@ -850,6 +866,18 @@ class _SequenceData(torch.utils.data.Dataset):
         return X, torch.from_numpy(self.targets[safe])
 
 
+def _hand_over(source: nn.Module, target: nn.Module) -> None:
+    """Copy every weight and buffer but the head's from ``source`` to ``target`` (graphs
+    that differ only in their head: the warm-up's hand-over)."""
+    state = {k: v for k, v in source.state_dict().items() if not k.startswith("head.")}
+    result = target.load_state_dict(state, strict=False)
+    left = [k for k in result.missing_keys if not k.startswith("head.")]
+    if left or result.unexpected_keys:  # pragma: no cover - the graphs are built alike
+        raise RuntimeError(
+            f"hand-over mismatch: missing {left}, unexpected {result.unexpected_keys}"
+        )
+
+
 def previous_targets(Y: np.ndarray, index: np.ndarray) -> np.ndarray:
     """The training context: each sample's previous target within its sequence (zeros at a
     sequence start). ``index`` ``(S, T)`` as from sequence ids (-1 padding)."""
@@ -922,6 +950,7 @@ _HV_RULES: dict[str, Callable[[Any], bool]] = {
     "softmax_output": lambda v: isinstance(v, (bool, np.bool_)),
     "train_context": one_of("prediction", "target"),
     "step_loss_weight": nonneg_real,
+    "warmup_epochs": lambda v: v == "auto" or (_is_int(v) and v >= 0),
     "weight_decay": nonneg_real,
     "visual_weights": optional(lambda v: isinstance(v, (str, os.PathLike))),
     "tactile_weights": optional(lambda v: isinstance(v, (str, os.PathLike))),
@@ -929,6 +958,7 @@ _HV_RULES: dict[str, Callable[[Any], bool]] = {
 _HV_RULES["n_features"].__doc__ = "an even int >= 4 or None"
 _HV_RULES["image_size"].__doc__ = f"an int >= {MIN_IMAGE_SIZE} or None"
 _HV_RULES["softmax_output"].__doc__ = "True or False"
+_HV_RULES["warmup_epochs"].__doc__ = "'auto' or an int >= 0"
 _HV_RULES["visual_weights"].__doc__ = "a path to a safetensors file or None"
 _HV_RULES["tactile_weights"].__doc__ = "a path to a safetensors file or None"
 
@@ -973,6 +1003,12 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         (teacher forcing; leaks the answer on servo sequences, see the module docstring).
     step_loss_weight : float, default=1.0
         Weight of the length-1 (run-time) passes in the loss of a recurrent head.
+    warmup_epochs : int or "auto", default="auto"
+        Recurrent heads only: the first this many of the ``max_epochs`` train the encoders
+        and the fusion through a per-step FC head (:class:`FCHead`), whose weights but the
+        head's the (Bi)LSTM head then starts from; ``"auto"`` is half of them. Trained
+        from scratch through the BiLSTM head alone, the encoders learned nothing from the
+        cameras (module docstring, "Warm-up"). 0: no warm-up; the FC head has none.
     visual_weights, tactile_weights : path or None
         Local safetensors state dicts of the trunks to start from (default: random init).
     max_epochs : int, default=100
@@ -1018,6 +1054,7 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         softmax_output: bool = True,
         train_context: str = "prediction",
         step_loss_weight: float = 1.0,
+        warmup_epochs: int | str = "auto",
         visual_weights: str | None = None,
         tactile_weights: str | None = None,
         max_epochs: int = 100,
@@ -1050,15 +1087,18 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         size = cfg.image_size if self.image_size is None else int(self.image_size)
         return cfg, k, size
 
-    def build_graph(self, n_outputs: int = 6, config: HVDSSNConfig | None = None) -> HVDSSNGraph:
+    def build_graph(
+        self, n_outputs: int = 6, config: HVDSSNConfig | None = None, *, head: str | None = None
+    ) -> HVDSSNGraph:
         """The untrained graph (parameter counts, tests); ``config`` replaces the named
-        config's sizes (a saved model's, see :func:`load_hvdssn`)."""
+        config's sizes (a saved model's, see :func:`load_hvdssn`); ``head`` replaces
+        :attr:`head` (the warm-up's FC head)."""
         check_params(self, _HV_RULES)
         cfg, k, size = self._resolved()
         if config is not None:
             cfg = config
         return HVDSSNGraph(
-            self.visual_encoder, self.tactile_encoder, self.head, self.fusion, cfg,
+            self.visual_encoder, self.tactile_encoder, head or self.head, self.fusion, cfg,
             n_features=k, image_size=size, n_outputs=n_outputs,
             softmax_output=bool(self.softmax_output),
         )  # fmt: skip
@@ -1125,6 +1165,7 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
         def data(seqs: np.ndarray) -> _SequenceData:
             return _SequenceData(X, Y, context, index[seqs], lengths[seqs])
 
+        warm = self._warmup(epochs)
         device = resolve_device(self.device)
         with torch.random.fork_rng(devices=[] if device == "cpu" else None):
             torch.manual_seed(seed)
@@ -1148,36 +1189,64 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
             ):
                 if path is not None and stream is not None:
                     _load_trunk_weights(stream.trunk, path, what)
-            callbacks: list[Any] = [
-                (
-                    "best",
-                    EarlyStopping(
-                        monitor="valid_loss" if valid_seq is not None else "train_loss",
-                        patience=epochs + 1 if patience is None else int(patience),
-                        lower_is_better=True,
-                        load_best=True,
-                        sink=_silent,
-                    ),
-                ),
-                ("record_lr", _RecordLR()),
-            ]
-            if self.clip_norm is not None:
-                callbacks.append(("clip", GradientNormClipping(float(self.clip_norm))))
-            net = self._make_net(
-                module,
-                callbacks,
-                batch_size=sequences_per_batch(self.batch_size, lengths[train_seq]),
-                max_epochs=epochs,
-                train_split=predefined_split(data(valid_seq)) if valid_seq is not None else None,
-                iterator_train__shuffle=True,
-            )
-            net.fit(data(train_seq), None)
+            train, valid = data(train_seq), None if valid_seq is None else data(valid_seq)
+            batch = sequences_per_batch(self.batch_size, lengths[train_seq])
+            history: list[dict[str, Any]] = []
+            if warm:
+                # the encoders and the fusion first learn through a per-step FC head, then
+                # the recurrent head starts from them (module docstring, "Warm-up")
+                first = self.build_graph(self.n_outputs_, head="fc")
+                _hand_over(module, first)
+                first.own_context = module.own_context
+                net = self._train(first, warm, patience, train, valid, batch)
+                history += self._history(net, "fc", 0)
+                _hand_over(net.module_, module)
+            net = self._train(module, epochs - warm, patience, train, valid, batch)
+            history += self._history(net, self.head, warm)
         net.train_split = None
         net.batch_size = int(self.batch_size)  # inference batches as a restored net's
         net.module_.eval()
         self.net_ = net
-        self.history_ = [{k_: _plain(row.get(k_)) for k_ in _HISTORY} for row in net.history]
+        self.history_ = history
         return self
+
+    def _warmup(self, epochs: int) -> int:
+        """Epochs of the FC-head warm-up within ``epochs``: none for the FC head;
+        ``"auto"`` half of them (none with a single epoch)."""
+        if self.head == "fc":
+            return 0
+        if self.warmup_epochs == "auto":
+            return epochs // 2
+        warm = int(self.warmup_epochs)
+        if warm >= epochs:
+            raise ConfigError(
+                f"warmup_epochs={warm} leaves no epoch for the {self.head!r} head "
+                f"(max_epochs={epochs}{', capped by quick' if self.quick else ''}); "
+                "it must be smaller than max_epochs"
+            )
+        return warm
+
+    def _train(self, module, epochs: int, patience, train, valid, batch: int) -> _HVNet:
+        callbacks = siamese.sequence_callbacks(valid is not None, epochs, patience, self.clip_norm)
+        net = self._make_net(
+            module,
+            callbacks,
+            batch_size=batch,
+            max_epochs=epochs,
+            train_split=predefined_split(valid) if valid is not None else None,
+            iterator_train__shuffle=True,
+        )
+        net.fit(train, None)
+        return net
+
+    @staticmethod
+    def _history(net, head: str, offset: int) -> list[dict[str, Any]]:
+        rows = [{k_: _plain(row.get(k_)) for k_ in _HISTORY} for row in net.history]
+        for row in rows:
+            if row.get("epoch") is not None:
+                row["epoch"] += offset
+            row["head"] = head
+        return rows
 
     # ----------------------------------------------------------------- predict
 

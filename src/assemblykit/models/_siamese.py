@@ -630,6 +630,30 @@ def sequences_per_batch(batch_size: int, lengths: np.ndarray) -> int:
     return max(1, int(round(int(batch_size) / max(mean_len, 1.0))))
 
 
+def sequence_callbacks(
+    has_valid: bool, epochs: int, patience: int | None, clip_norm: float | None
+) -> list[Any]:
+    """The sequence estimators' skorch callbacks: early stopping on ``valid_loss`` (on
+    ``train_loss`` without a validation part; no patience: never stops) that restores the
+    best epoch's weights, the learning-rate record and optional gradient-norm clipping."""
+    callbacks: list[Any] = [
+        (
+            "best",
+            EarlyStopping(
+                monitor="valid_loss" if has_valid else "train_loss",
+                patience=epochs + 1 if patience is None else int(patience),
+                lower_is_better=True,
+                load_best=True,
+                sink=_silent,
+            ),
+        ),
+        ("record_lr", _RecordLR()),
+    ]
+    if clip_norm is not None:
+        callbacks.append(("clip", GradientNormClipping(float(clip_norm))))
+    return callbacks
+
+
 def make_sequence_net(
     est: Any, net_class: type, module: nn.Module, callbacks: list[Any], **kw: Any
 ) -> Any:
@@ -887,21 +911,7 @@ class DSNNRegressor(RegressorMixin, BaseEstimator):
                     lr=float(self.pretrain_lr), device=device, random_state=seed,
                     verbose=int(self.verbose),
                 )  # fmt: skip
-            callbacks: list[Any] = [
-                (
-                    "best",
-                    EarlyStopping(
-                        monitor="valid_loss" if valid_seq is not None else "train_loss",
-                        patience=epochs + 1 if patience is None else int(patience),
-                        lower_is_better=True,
-                        load_best=True,
-                        sink=_silent,
-                    ),  # fmt: skip
-                ),
-                ("record_lr", _RecordLR()),
-            ]
-            if self.clip_norm is not None:
-                callbacks.append(("clip", GradientNormClipping(float(self.clip_norm))))
+            callbacks = sequence_callbacks(valid_seq is not None, epochs, patience, self.clip_norm)
             train_X, train_Y = batch(train_seq)
             net = self._make_net(
                 module,
