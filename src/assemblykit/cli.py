@@ -40,6 +40,13 @@ def _add_subapps() -> None:
 _add_subapps()
 
 
+def _given(ctx: typer.Context, key: str) -> bool:
+    """Whether the option behind BenchConfig field ``key`` was set on the command line
+    (compared by name: typer's click and ``import click`` may be different modules)."""
+    source = ctx.get_parameter_source({"models": "model"}.get(key, key))
+    return getattr(source, "name", None) == "COMMANDLINE"
+
+
 def _fail(exc: Exception) -> None:
     typer.echo(f"error: {exc}", err=True)
     raise typer.Exit(2)
@@ -109,11 +116,16 @@ def encode(
 
 @app.command()
 def bench(
+    ctx: typer.Context,
     dataset: str = typer.Option(
-        ..., "--dataset", help="Archive name (see `datasets`) or .h5/.csv path."
+        None,
+        "--dataset",
+        help="Archive name (see `datasets`) or .h5/.csv path (required without --config).",
     ),
     model: list[str] = typer.Option(
-        ..., "--model", help="name or name:key=value,... (repeatable)."
+        None,
+        "--model",
+        help="name or name:key=value,... (repeatable; required without --config).",
     ),
     split: str = typer.Option(
         "archive", "--split", help="archive | stratified | group | random (regressors)."
@@ -155,26 +167,21 @@ def bench(
     from assemblykit.errors import AssemblyKitError
     from assemblykit.tasks.bench import BenchConfig, bench_json, run_bench
 
+    flags = dict(
+        dataset=dataset, models=list(model or []), split=split, seeds=seeds,
+        test_size=test_size, quick=quick, device=device, znormalise=znormalise, out=out,
+        protocol=protocol, moved=list(moved or []), sequences=sequences,
+    )  # fmt: skip
     try:
         if config:
+            # the file's values, then every flag given on the command line
             base = BenchConfig.from_toml(config).to_dict()
-            base.update(dataset=dataset, models=list(model))
+            base.update({k: v for k, v in flags.items() if _given(ctx, k)})
             cfg = BenchConfig.from_dict(base)
         else:
-            cfg = BenchConfig(
-                dataset=dataset,
-                models=list(model),
-                split=split,
-                seeds=seeds,
-                test_size=test_size,
-                quick=quick,
-                device=device,
-                znormalise=znormalise,
-                out=out,
-                protocol=protocol,
-                moved=list(moved or []),
-                sequences=sequences,
-            )
+            if not dataset or not model:
+                raise ValueError("bench needs --dataset and --model (or a --config file)")
+            cfg = BenchConfig(**flags)
         doc = run_bench(cfg, progress=not json_out, run_dir=resume)
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)

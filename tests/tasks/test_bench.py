@@ -106,3 +106,34 @@ def test_bad_bench_input_is_a_clear_cli_error(tmp_path):
     assert res.exit_code == 2 and "unknown model 'no-such-model'" in res.output
     with pytest.raises(ConfigError, match="split must be one of"):
         BenchConfig(dataset="GunPoint", models=["knn-dtw"], split="random")
+
+
+def test_bench_config_file_needs_no_dataset_flag_and_flags_given_override_it(tmp_path):
+    import tomllib
+
+    toml = tmp_path / "b.toml"
+    toml.write_text(
+        'dataset = "GunPoint"\nmodels = ["knn-dtw:window=0"]\nsplit = "archive"\nseeds = 3\n'
+        f'out = "{tmp_path / "from_file"}"\n'
+    )
+    runner = CliRunner()
+    res = runner.invoke(app, ["bench", "--config", str(toml), "--seeds", "1", "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    used = tomllib.loads((tmp_path / doc["run_dir"] / "config.toml").read_text())
+    assert used["dataset"] == "GunPoint" and used["models"] == ["knn-dtw:window=0"]
+    assert used["seeds"] == 1  # the flag given
+    assert used["split"] == "archive" and str(tmp_path / "from_file") in doc["run_dir"]
+    assert round(doc["models"][0]["test_accuracy"], 4) == 0.9133  # UCR 1NN-ED on GunPoint
+
+    # a flag left at its default does not replace the file's value
+    res = runner.invoke(
+        app, ["bench", "--config", str(toml), "--model", "knn-dtw:window=1.0", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    used = tomllib.loads((tmp_path / doc["run_dir"] / "config.toml").read_text())
+    assert used["models"] == ["knn-dtw:window=1.0"] and used["seeds"] == 3
+
+    res = runner.invoke(app, ["bench", "--model", "knn-dtw", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "bench needs --dataset and --model" in res.output
