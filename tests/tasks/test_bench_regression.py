@@ -1,6 +1,7 @@
 """``bench`` on regressors: seed 003 Table-1/Table-2 analogues, mm units, image models."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,3 +157,23 @@ def test_siamese_bench_through_cli_writes_tables_figures_and_mm(tmp_path):
     assert "Table 1 analogue" in report and "Table 2 analogue" in report
     assert "dx max AE [mm]" in report and "network config tiny" in report
     assert json.load(open(f"{run}/metrics.json"))["models"][0]["mae_dx_mm"] == m["mae_dx_mm"]
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted((Path(__file__).parents[2] / "benchmarks" / "configs").glob("*.toml")),
+    ids=lambda p: p.name,
+)
+def test_shipped_bench_configs_load_and_name_registered_regressors(path):
+    """benchmarks/configs/*.toml (the caec Tables 1-2 runs) stay loadable: every model is a
+    registered regressor that accepts its parameters, and the split keeps episodes whole."""
+    from assemblykit.registry import MODELS, parse_spec
+
+    cfg = BenchConfig.from_toml(path)
+    assert cfg.split == "group" and cfg.sequences and cfg.seeds >= 3
+    for spec in cfg.models:
+        name, params = parse_spec(spec)
+        assert MODELS.get(name).tags["kind"] == "regressor", spec
+        est = MODELS.create(name, **params)
+        got = est.get_params()
+        assert all(got[k] == v for k, v in params.items()), spec
