@@ -503,6 +503,16 @@ def test_recurrent_head_starts_from_the_fc_warm_up(data, monkeypatch):
     HVDSSNRegressor(max_epochs=1, **COMMON).fit(X, y)
     assert [(c[0], c[1]) for c in calls] == [("RecurrentHead", 1)]
 
+    def stopped_early(self, module, epochs, *args):
+        net = train(self, module, epochs, *args)
+        if type(module.head).__name__ == "FCHead":
+            del net.history[1:]  # as if early stopping had ended the warm-up after one epoch
+        return net
+
+    monkeypatch.setattr(HVDSSNRegressor, "_train", stopped_early)
+    est = HVDSSNRegressor(max_epochs=4, warmup_epochs=3, **COMMON).fit(X, y, sequence_ids=groups)
+    assert [(r["epoch"], r["head"]) for r in est.history_] == [(1, "fc"), (2, "bilstm")]
+
     with pytest.raises(ConfigError, match="warmup_epochs=3 leaves no epoch"):
         HVDSSNRegressor(max_epochs=3, warmup_epochs=3, **COMMON).fit(X, y)
     with pytest.raises(ConfigError, match="warmup_epochs"):

@@ -198,7 +198,12 @@ BiLSTM head (no softmax, lr 1e-3, batch 16, seed 0, same split): offline 0.60 0.
 0.30 0.50 1.02 (MAE 0.200 0.139 0.121 mm, 0.202 0.352 0.659 deg), causal (the run-time
 chain) 0.63 0.48 0.39 0.40 0.62 1.02, against the FC head's 0.74 0.56 0.46 0.53 0.88 1.03
 and the pixel ridge's 0.67 0.62 0.54 0.40 0.55 0.40; train loss 3.64 -> 1.96, validation
-3.18 -> 2.31 (653 s). rz is still learned by none.
+3.18 -> 2.31 (653 s). rz is still learned by none. Every recurrent variant trains this way,
+the Table 1 baselines with an LSTM head (``hv-dt-vgg16-lstm``, ``dssn-*``) included, so the
+comparison holds the schedule fixed. ``history_`` numbers the epochs on through both phases
+and tags each row with its ``head``; the losses of the two phases are on different scales
+(the recurrent phase adds ``step_loss_weight`` times the length-1 pass's loss), and early
+stopping keeps the best epoch of each phase, the recurrent phase's at the end.
 
 Variants (seed 002 Tables 1 and 2) are parameters of one estimator: ``visual_encoder`` and
 ``tactile_encoder`` in :data:`ENCODERS`, ``head`` in {"fc", "lstm", "bilstm"}, ``fusion`` in
@@ -1201,8 +1206,14 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
                 net = self._train(first, warm, patience, train, valid, batch)
                 history += self._history(net, "fc", 0)
                 _hand_over(net.module_, module)
+                # the FC graph, its optimizer state and early stopping's best weights are
+                # not needed any more: free them before the recurrent phase
+                del first, net
+                if str(device).startswith("cuda"):
+                    torch.cuda.empty_cache()
             net = self._train(module, epochs - warm, patience, train, valid, batch)
-            history += self._history(net, self.head, warm)
+            # numbered after the warm-up epochs that ran (early stopping may end it early)
+            history += self._history(net, self.head, len(history))
         net.train_split = None
         net.batch_size = int(self.batch_size)  # inference batches as a restored net's
         net.module_.eval()
