@@ -132,9 +132,9 @@ def bench(
     ),
     seeds: int = typer.Option(3, "--seeds", help="Repetitions (seeds 0..N-1)."),
     test_size: float = typer.Option(0.25, "--test-size", help="Test fraction for drawn splits."),
-    quick: bool = typer.Option(False, "--quick", help="Shrink epochs for CPU demos."),
+    quick: bool = typer.Option(False, "--quick/--no-quick", help="Shrink epochs for CPU demos."),
     device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
-    znormalise: bool = typer.Option(False, "--znormalise", help="Z-normalise each series."),
+    znormalise: bool = typer.Option(False, "--znormalise/--no-znormalise", help="Z-normalise each series."),
     out: str = typer.Option("runs", "--out", help="Root folder of run directories."),
     json_out: bool = typer.Option(False, "--json", help="Print the result document as JSON."),
     config: str = typer.Option(None, "--config", help="TOML BenchConfig; flags given override it."),
@@ -148,7 +148,7 @@ def bench(
     ),
     sequences: bool = typer.Option(
         False,
-        "--sequences",
+        "--sequences/--no-sequences",
         help="Regressors: samples sharing Dataset.groups are one sequence (sequence_ids).",
     ),
     resume: str = typer.Option(

@@ -135,5 +135,17 @@ def test_bench_config_file_needs_no_dataset_flag_and_flags_given_override_it(tmp
     used = tomllib.loads((tmp_path / doc["run_dir"] / "config.toml").read_text())
     assert used["models"] == ["knn-dtw:window=1.0"] and used["seeds"] == 3
 
+    # a file's true switch is turned off by the --no- form of its flag
+    toml.write_text(toml.read_text() + "znormalise = true\n")
+    res = runner.invoke(app, ["bench", "--config", str(toml), "--seeds", "1", "--json"])
+    doc = json.loads(res.stdout)
+    assert tomllib.loads((tmp_path / doc["run_dir"] / "config.toml").read_text())["znormalise"]
+    res = runner.invoke(
+        app, ["bench", "--config", str(toml), "--seeds", "1", "--no-znormalise", "--json"]
+    )
+    doc = json.loads(res.stdout)
+    used = tomllib.loads((tmp_path / doc["run_dir"] / "config.toml").read_text())
+    assert used["znormalise"] is False
+
     res = runner.invoke(app, ["bench", "--model", "knn-dtw", "--out", str(tmp_path)])
     assert res.exit_code == 2 and "bench needs --dataset and --model" in res.output
