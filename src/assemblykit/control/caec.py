@@ -113,7 +113,9 @@ def train_caec_model(
 
     The 7:2:1 split of seed 002 §4.4.1 is drawn by episode (``groups``); the network fits
     on the training and validation parts with ``sequence_ids`` = the episodes (the BiLSTM
-    runs over each alignment sequence) and is scored on the test part. ``out`` gets the
+    runs over each alignment sequence) and is scored on the test part. Within the fit part
+    the estimator holds out its own ``valid_fraction`` of the episodes for early stopping
+    (0.2 by default: 72:18:10 in all; ``valid_fraction=0.2222`` gives 7:2:1 exactly). ``out`` gets the
     model's files plus ``caec_model.json`` (spec, the dataset's CaecConfig, test mean
     absolute error per axis in the target units), from which the trials rebuild the scene.
 

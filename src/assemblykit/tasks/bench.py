@@ -90,7 +90,8 @@ class BenchConfig(Config):
     ``split`` is one of :data:`CLASSIFIER_SPLITS` for classifiers and of
     :data:`REGRESSOR_SPLITS` for regressors; ``test_size`` is the test fraction of the drawn
     splits (0.1 gives seed 003's 7:2:1 with train + validation = 90 %, the validation part
-    being the estimator's own ``valid_fraction``); ``sequences`` passes ``Dataset.groups`` as
+    being the estimator's own ``valid_fraction``: the default 0.2 makes it 72:18:10, 0.2222
+    makes it 7:2:1 exactly); ``sequences`` passes ``Dataset.groups`` as
     ``sequence_ids`` to regressors that take it (see the module docstring).
     """
 
