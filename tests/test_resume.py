@@ -265,6 +265,27 @@ def test_regression_bench_interrupted_in_process_resumes_to_identical_metrics(
     assert _numbers(doc) == _numbers(ref)
     assert doc["models"][0]["mae_u_per_seed"] == ref["models"][0]["mae_u_per_seed"]
 
+    # the dataset written again (same bytes, new mtime: regenerated on another machine)
+    # resumes an interrupted run; changed bytes are a new run
+    data = path.read_bytes()
+    monkeypatch.setenv("AK_TEST_STOP_AFTER", "1")
+    with pytest.raises(Interrupted):
+        run_bench(cfg("again"), progress=False)
+    monkeypatch.delenv("AK_TEST_STOP_AFTER")
+    path.unlink()
+    path.write_bytes(data)
+    os.utime(path, ns=(1, 1))
+    doc = run_bench(cfg("again"), progress=False)
+    assert "resuming" in capsys.readouterr().err and _numbers(doc) == _numbers(ref)
+    monkeypatch.setenv("AK_TEST_STOP_AFTER", "1")
+    with pytest.raises(Interrupted):
+        run_bench(cfg("changed"), progress=False)
+    monkeypatch.delenv("AK_TEST_STOP_AFTER")
+    capsys.readouterr()
+    Dataset(X=X, targets=-targets, target_names=("u", "v"), meta={"name": "reg"}).save(path)
+    run_bench(cfg("changed"), progress=False)
+    assert "resuming" not in capsys.readouterr().err
+
 
 # ---- tune ----------------------------------------------------------------------------------
 

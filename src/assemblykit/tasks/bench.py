@@ -310,15 +310,19 @@ def pairwise_tests(
 
 def run_key(cfg: Config, drop: tuple[str, ...] = ("out", "figures")) -> str:
     """The journal key of a run: its configuration (without where it is written) and,
-    for a dataset file, the file's size and modification time (a regenerated dataset is
-    a new run)."""
+    for a dataset file, the SHA-256 of its bytes. A changed dataset is a new run; the same
+    bytes at the same path resume it whenever they were written, so a dataset that
+    ``simulate`` regenerates from the same config and seed (byte-identical, whatever the
+    worker count) continues a run kept from another machine (``--resume RUN_DIR``)."""
+    import hashlib
+
     from assemblykit._resume import config_key
 
     d = {k: v for k, v in cfg.to_dict().items() if k not in drop}
     path = Path(str(getattr(cfg, "dataset", "")))
     if path.is_file():
-        st = path.stat()
-        d["dataset_file"] = [st.st_size, st.st_mtime_ns]
+        with open(path, "rb") as f:
+            d["dataset_sha256"] = hashlib.file_digest(f, "sha256").hexdigest()
     return config_key(d)
 
 
