@@ -165,10 +165,16 @@ def test_siamese_bench_through_cli_writes_tables_figures_and_mm(tmp_path):
     ids=lambda p: p.name,
 )
 def test_shipped_bench_configs_load_and_name_registered_regressors(path):
-    """benchmarks/configs/*.toml (the caec Tables 1-2 runs) stay loadable: every model is a
-    registered regressor that accepts its parameters, and the split keeps episodes whole."""
+    """benchmarks/configs/*.toml (the caec Tables 1-2 runs and their data) stay loadable:
+    every model is a registered regressor that accepts its parameters, and the split keeps
+    episodes whole."""
     from assemblykit.registry import MODELS, parse_spec
+    from assemblykit.sim.caec import CaecConfig
 
+    if path.name.startswith("simulate_caec"):
+        cfg = CaecConfig.from_toml(path)
+        assert cfg.n_episodes * cfg.samples_per_episode >= 6000 and cfg.height == 64
+        return
     cfg = BenchConfig.from_toml(path)
     assert cfg.split == "group" and cfg.sequences and cfg.seeds >= 3
     for spec in cfg.models:
