@@ -81,6 +81,19 @@ def test_linear_regressor_beats_target_spread_and_cis_bracket_means(linear_path,
     assert m["n_parameters"] == 8 * 32 + 32 + 32 * 2 + 2
     assert 0 < m["response_ms"] < 1000
 
+    # the reference: the training median on the same splits, computed here by hand
+    from assemblykit.tasks.bench import regression_splits
+
+    ds = Dataset.load(linear_path)
+    ref = doc["reference"]
+    assert ref["spec"] == "training median (reference)" and ref["n_seeds"] == 3
+    for seed, (train, test) in enumerate(regression_splits(ds, BenchConfig(
+            dataset=str(linear_path), models=[LINEAR], split="group", seeds=3))):  # fmt: skip
+        want = np.abs(ds.targets[test] - np.median(ds.targets[train], axis=0)).mean(axis=0)
+        np.testing.assert_allclose([ref["mae_fx_per_seed"][seed], ref["mae_fy_per_seed"][seed]],
+                                   want, rtol=1e-6)  # fmt: skip
+    assert all(m[f"mae_{a}"] < 0.3 * ref[f"mae_{a}"] for a in ("fx", "fy"))
+
 
 def test_group_split_keeps_groups_apart_and_random_split_is_regressor_only(linear_path, tmp_path):
     from assemblykit.tasks.bench import regression_splits
@@ -156,6 +169,8 @@ def test_siamese_bench_through_cli_writes_tables_figures_and_mm(tmp_path):
     report = open(f"{run}/report.md").read()
     assert "Table 1 analogue" in report and "Table 2 analogue" in report
     assert "dx max AE [mm]" in report and "network config tiny" in report
+    assert "training median (reference)" in report and "dx MAE / reference" in report
+    assert doc["reference"]["mae_dx_mm"] > 0
     assert json.load(open(f"{run}/metrics.json"))["models"][0]["mae_dx_mm"] == m["mae_dx_mm"]
 
 

@@ -809,6 +809,33 @@ def summarise_regression(
     return out
 
 
+#: The spec-like name of the reference row of a regression bench.
+REFERENCE = "training median (reference)"
+
+
+def median_reference(
+    ds, splits: list[tuple[np.ndarray, np.ndarray]], seeds: int, axes: list[str]
+) -> list[dict[str, Any]]:
+    """Per seed, the scores of predicting every test sample as the per-axis median of the
+    training targets: the floor a model has to beat (a model that learned nothing from
+    its input scores about this), on the same splits as the models."""
+    Y = np.asarray(ds.targets, dtype=float).reshape(len(ds), -1)
+    phys = physical_targets(ds)
+    rows = []
+    for seed in range(seeds):
+        train, test = splits[seed]
+        pred = np.repeat(np.median(Y[train], axis=0)[None], len(test), axis=0)
+        row: dict[str, Any] = {"spec": REFERENCE, "seed": seed, "n_train": len(train),
+                               "n_test": len(test), "input": None, "sequences": False,
+                               "network_config": None}  # fmt: skip
+        _axis_scores(row, Y[test], pred, axes, "")
+        if phys is not None:
+            true_mm, to_mm, unit = phys
+            _axis_scores(row, true_mm[test], to_mm(pred), axes, f"_{unit}")
+        rows.append(row)
+    return rows
+
+
 def run_regression_bench(
     cfg: BenchConfig, ds, *, progress: bool = True, run_dir: str | Path | None = None
 ) -> dict[str, Any]:
@@ -883,6 +910,14 @@ def run_regression_bench(
                 "physical_unit": unit,
                 "target_scale": ds.meta.get("target_scale") if unit else None,
                 "models": summarise_regression(rows, cfg.models, keys),
+                "reference": summarise_regression(
+                    median_reference(ds, splits, cfg.seeds, axes), [REFERENCE], keys
+                )[0],
+                "reference_note": (
+                    "every test sample predicted as the per-axis median of the training "
+                    "targets, on the same splits; a model's MAE / this MAE below 1 is what "
+                    "it learned from its input"
+                ),
                 "paired_tests": pairwise_tests(rows, cfg.models, key="mean_mae"),
                 "paired_test_note": (
                     "per-seed test MAE averaged over the target axes; Wilcoxon signed-rank for "
@@ -984,12 +1019,27 @@ def write_regression_report(
                 for a in axes
                 for s in ("max_abs_error", "min_abs_error", "mae")
             ]
-            for m in models
+            for m in [*models, doc["reference"]]
         ],
         caption=(
             "test set; AE = absolute error; max / min / mean over the test samples (seed 003 "
-            "Eq. 12-14), each the mean over seeds [95% Student-t CI]"
+            "Eq. 12-14), each the mean over seeds [95% Student-t CI]; the last row is "
+            "the reference: " + doc["reference_note"]
         ),
+    )
+    ref = doc["reference"]
+    rep.heading("Mean AE relative to the training median")
+    rep.table(
+        ["model"] + [f"{a} MAE / reference" for a in axes],
+        [
+            [m["spec"]]
+            + [
+                None if not ref[f"mae_{a}{sfx}"] else m[f"mae_{a}{sfx}"] / ref[f"mae_{a}{sfx}"]
+                for a in axes
+            ]
+            for m in models
+        ],
+        caption="means over seeds; 1 = no better than predicting the training median",
     )
     if unit:
         rep.heading("Error per axis in the targets' scale")
