@@ -515,6 +515,11 @@ def test_recurrent_head_starts_from_the_fc_warm_up(data, monkeypatch):
 
     with pytest.raises(ConfigError, match="warmup_epochs=3 leaves no epoch"):
         HVDSSNRegressor(max_epochs=3, warmup_epochs=3, **COMMON).fit(X, y)
+    # quick caps max_epochs at 20: a warm-up the cap leaves no room for is scaled with it
+    quick = HVDSSNRegressor(max_epochs=40, warmup_epochs=30, quick=True)
+    assert quick._warmup(20) == 15 and quick.set_params(warmup_epochs=5)._warmup(20) == 5
+    with pytest.raises(ConfigError, match="warmup_epochs=40 leaves no epoch"):
+        quick.set_params(warmup_epochs=40)._warmup(20)
     with pytest.raises(ConfigError, match="warmup_epochs"):
         HVDSSNRegressor(warmup_epochs=-1, **COMMON).fit(X, y)
 

@@ -1223,17 +1223,20 @@ class HVDSSNRegressor(RegressorMixin, BaseEstimator):
 
     def _warmup(self, epochs: int) -> int:
         """Epochs of the FC-head warm-up within ``epochs``: none for the FC head;
-        ``"auto"`` half of them (none with a single epoch)."""
+        ``"auto"`` half of them (none with a single epoch). Under ``quick`` an int that
+        the epoch cap leaves no room for is scaled with it (to ``warmup_epochs *
+        epochs / max_epochs``), so that a valid spec runs quick too."""
         if self.head == "fc":
             return 0
         if self.warmup_epochs == "auto":
             return epochs // 2
         warm = int(self.warmup_epochs)
+        if self.quick and warm >= epochs and warm < int(self.max_epochs):
+            return warm * epochs // int(self.max_epochs)
         if warm >= epochs:
             raise ConfigError(
                 f"warmup_epochs={warm} leaves no epoch for the {self.head!r} head "
-                f"(max_epochs={epochs}{', capped by quick' if self.quick else ''}); "
-                "it must be smaller than max_epochs"
+                f"(max_epochs={epochs}); it must be smaller than max_epochs"
             )
         return warm
 
