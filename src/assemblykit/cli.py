@@ -157,6 +157,13 @@ def bench(
         metavar="RUN_DIR",
         help=resume_help("fits"),
     ),
+    workers: str = typer.Option(
+        "1",
+        "--workers",
+        help="(model, seed) fits run at once in worker processes, each on CPUs // N torch "
+        "threads ('auto': one per CPU); 1 fits in this process. Scores depend on torch's "
+        "thread count, not on the process.",
+    ),
 ) -> None:
     """Fit and score models on one dataset over repeated seeds; write a run directory.
 
@@ -182,7 +189,7 @@ def bench(
             if not dataset or not model:
                 raise ValueError("bench needs --dataset and --model (or a --config file)")
             cfg = BenchConfig(**flags)
-        doc = run_bench(cfg, progress=not json_out, run_dir=resume)
+        doc = run_bench(cfg, progress=not json_out, run_dir=resume, workers=workers)
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
     if json_out:

@@ -198,3 +198,32 @@ def test_shipped_bench_configs_load_and_name_registered_regressors(path):
         est = MODELS.create(name, **params)
         got = est.get_params()
         assert all(got[k] == v for k, v in params.items()), spec
+
+
+def test_parallel_fits_score_as_sequential_ones_at_the_same_thread_count(linear_path, tmp_path):
+    # --workers 2 on this 2-CPU machine: one torch thread per worker; the same fits in this
+    # process on one thread give the same numbers, and the run directory is complete
+    import torch
+
+    from assemblykit.sim.record import available_cpus
+
+    def cfg(out):
+        return BenchConfig(dataset=str(linear_path), models=[LINEAR, LINEAR.replace("=32", "=8")],
+                           split="group", seeds=2, device="cpu", out=str(tmp_path / out),
+                           figures=False)  # fmt: skip
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(max(1, available_cpus() // 2))
+    try:
+        ref = run_bench(cfg("seq"), progress=False)
+    finally:
+        torch.set_num_threads(threads)
+    doc = run_bench(cfg("par"), progress=False, workers=2)
+    assert torch.get_num_threads() == threads  # the workers' setting stays in the workers
+    for a, b in zip(ref["models"], doc["models"], strict=True):
+        assert a["spec"] == b["spec"] and a["n_seeds"] == b["n_seeds"] == 2
+        assert a["mae_fx_per_seed"] == b["mae_fx_per_seed"]
+        assert a["mae_fy_per_seed"] == b["mae_fy_per_seed"]
+    assert doc["paired_tests"] == ref["paired_tests"]
+    with pytest.raises(ConfigError, match="workers"):
+        run_bench(cfg("bad"), progress=False, workers=0)

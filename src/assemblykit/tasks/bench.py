@@ -376,11 +376,77 @@ def _history(est) -> list[dict[str, Any]] | None:
     return [dict(h) for h in history]
 
 
+_WORKER_DATA: dict[str, Any] = {}
+
+
+def _fit_job(p: dict[str, Any]) -> dict[str, Any]:
+    """One ``(spec, seed)`` fit in a worker process (top level: picklable); returns the
+    record the sequential loop journals for it."""
+    import torch
+
+    from assemblykit._resume import config_key
+
+    cfg = BenchConfig.from_dict(p["config"])
+    key = config_key({k: v for k, v in p["config"].items() if k != "models"})
+    if key not in _WORKER_DATA:  # each worker loads the dataset once
+        _WORKER_DATA.clear()
+        _WORKER_DATA[key] = _load(cfg)
+    ds = _WORKER_DATA[key]
+    torch.set_num_threads(p["threads"])
+    spec, seed = p["spec"], p["seed"]
+    train, test = np.asarray(p["train"]), np.asarray(p["test"])
+    if p["task"] == "regression":
+        row, est, pred = fit_and_score_regression(spec, ds, train, test, seed=seed, cfg=cfg)
+        first = seed == 0
+        return {"row": row, "pred": pred if first else None,
+                "history": _history(est) if first else None}  # fmt: skip
+    row, est = fit_and_score(spec, ds, train, test, seed=seed, cfg=cfg)
+    return {"row": row, "history": _history(est) if seed == 0 else None}
+
+
+def _parallel_fits(cfg, task: str, jobs, splits, journal, workers: int, progress: bool) -> None:
+    """Run the fits the journal lacks in ``workers`` processes (each with ``CPUs //
+    workers`` torch threads), journalling each as it finishes; the sequential loop then
+    reads them all from the journal."""
+    from assemblykit.sim.record import available_cpus, run_episodes
+
+    threads = max(1, available_cpus() // workers)
+    params = [
+        {"config": cfg.to_dict(), "task": task, "spec": spec, "seed": seed,
+         "train": splits[seed][0], "test": splits[seed][1], "threads": threads}
+        for spec, seed in jobs
+    ]  # fmt: skip
+    run_episodes(
+        _fit_job,
+        params,
+        keys=[f"{spec} seed {seed}" for spec, seed in jobs],
+        workers=workers,
+        progress=progress,
+        description="bench",
+        journal=journal,
+        keep_results=False,
+    )
+
+
 def run_bench(
-    cfg: BenchConfig, *, progress: bool = True, run_dir: str | Path | None = None
+    cfg: BenchConfig,
+    *,
+    progress: bool = True,
+    run_dir: str | Path | None = None,
+    workers: int | str | None = 1,
 ) -> dict[str, Any]:
     """Run the comparison ``cfg`` describes; returns the JSON document also saved as
-    ``metrics.json`` in the run directory (whose path is under the ``run_dir`` key)."""
+    ``metrics.json`` in the run directory (whose path is under the ``run_dir`` key).
+
+    ``workers`` > 1 (standard protocol) fits that many ``(model, seed)`` jobs at once in
+    spawned processes, each on ``CPUs // workers`` torch threads: on 2 CPU cores two
+    one-thread fits of the caec CPU config finish in about 24 min where one two-thread fit
+    takes 17. The scores are the same as in this process at that thread count (torch's
+    float sums depend on it, not on the process); 1 (the default) fits here, sequentially.
+    """
+    from assemblykit.sim.record import resolve_workers
+
+    n_workers = resolve_workers(workers)
 
     if cfg.protocol == "teach":
         from assemblykit.teach.protocol import TeachBenchConfig, run_teach_bench
@@ -397,7 +463,9 @@ def run_bench(
     kind = model_kind(cfg.models)
     ds = _load(cfg)
     if kind == "regressor":
-        return run_regression_bench(cfg, ds, progress=progress, run_dir=run_dir)
+        return run_regression_bench(
+            cfg, ds, progress=progress, run_dir=run_dir, workers=n_workers
+        )
     if ds.y is None:
         raise DataError(
             f"dataset {cfg.dataset!r} has no class labels; bench compares classifiers on labels "
@@ -412,6 +480,8 @@ def run_bench(
     rows: list[dict[str, Any]] = []
     histories: dict[str, list[dict[str, Any]]] = {}
     with journal.interruptible(late="complete"):  # to the last output written
+        if n_workers > 1:
+            _parallel_fits(cfg, "classification", jobs, splits, journal, n_workers, progress)
         with _progress(progress) as bar:
             task = bar.add_task("bench", total=len(jobs), completed=len(journal)) if bar else None
             for spec, seed in jobs:
@@ -837,7 +907,12 @@ def median_reference(
 
 
 def run_regression_bench(
-    cfg: BenchConfig, ds, *, progress: bool = True, run_dir: str | Path | None = None
+    cfg: BenchConfig,
+    ds,
+    *,
+    progress: bool = True,
+    run_dir: str | Path | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """The regression path of :func:`run_bench` (every spec a regressor)."""
     if ds.targets is None:
@@ -860,6 +935,8 @@ def run_regression_bench(
     histories: dict[str, list[dict[str, Any]]] = {}
     scatter: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     with journal.interruptible(late="complete"):  # to the last output written
+        if workers > 1:
+            _parallel_fits(cfg, "regression", jobs, splits, journal, workers, progress)
         with _progress(progress) as bar:
             task = bar.add_task("bench", total=len(jobs), completed=len(journal)) if bar else None
             for spec, seed in jobs:
