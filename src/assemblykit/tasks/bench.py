@@ -440,8 +440,8 @@ def run_bench(
 
     ``workers`` > 1 (standard protocol) fits that many ``(model, seed)`` jobs at once in
     spawned processes, each on ``CPUs // workers`` torch threads: on 2 CPU cores two
-    one-thread fits of the caec CPU config finish in about 24 min where one two-thread fit
-    takes 17. The scores are the same as in this process at that thread count (torch's
+    one-thread fits of the caec CPU hvdssn took 15-18 min side by side where one
+    two-thread fit took 15.5-17 alone (about 1.8 times the fits per hour). The scores are the same as in this process at that thread count (torch's
     float sums depend on it, not on the process); 1 (the default) fits here, sequentially.
     """
     from assemblykit.sim.record import resolve_workers
