@@ -70,6 +70,7 @@ __all__ = [
     "config_key",
     "find_unfinished",
     "interruptible",
+    "read_journal_key",
 ]
 
 ENV_STOP_AFTER = "AK_TEST_STOP_AFTER"
@@ -418,6 +419,20 @@ class Journal:
         if not self.complete:
             self._append({"complete": True})
             self.complete = True
+
+
+def read_journal_key(run_dir: str | Path) -> str:
+    """The configuration key in the header of ``run_dir``'s journal, without opening it
+    for writing; a :class:`FormatError` if there is no readable journal header there."""
+    path = Path(run_dir) / JOURNAL_NAME
+    try:
+        with open(path, "rb") as fh:
+            head = json.loads(fh.readline())
+        if not isinstance(head, dict) or "journal" not in head:
+            raise ValueError("no journal header")
+        return str(head["key"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise FormatError(f"{path}: not a readable assemblykit journal ({exc})") from None
 
 
 def find_unfinished(root: str | Path, key: str, pattern: str = "*/*") -> Path | None:

@@ -157,6 +157,13 @@ def bench(
         metavar="RUN_DIR",
         help=resume_help("fits"),
     ),
+    reuse: list[str] = typer.Option(
+        None,
+        "--reuse",
+        metavar="RUN_DIR",
+        help="Copy the fits of another bench run (same data bytes, split and settings; "
+        "the same spec and seed) instead of refitting them (repeatable).",
+    ),
     workers: str = typer.Option(
         "1",
         "--workers",
@@ -189,7 +196,9 @@ def bench(
             if not dataset or not model:
                 raise ValueError("bench needs --dataset and --model (or a --config file)")
             cfg = BenchConfig(**flags)
-        doc = run_bench(cfg, progress=not json_out, run_dir=resume, workers=workers)
+        doc = run_bench(
+            cfg, progress=not json_out, run_dir=resume, workers=workers, reuse=list(reuse or [])
+        )
     except (AssemblyKitError, ValueError) as exc:
         _fail(exc)
     if json_out:

@@ -1,5 +1,6 @@
 """``bench`` on regressors: seed 003 Table-1/Table-2 analogues, mm units, image models."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -227,3 +228,41 @@ def test_parallel_fits_score_as_sequential_ones_at_the_same_thread_count(linear_
     assert doc["paired_tests"] == ref["paired_tests"]
     with pytest.raises(ConfigError, match="workers"):
         run_bench(cfg("bad"), progress=False, workers=0)
+
+
+def test_reuse_copies_the_same_fits_from_another_run_and_refuses_other_runs(linear_path, tmp_path):
+    # two tables sharing a model (seed 002 Tables 1 and 2): the second copies its fits
+    small = LINEAR.replace("=32", "=8")
+    big = LINEAR.replace("=32", "=48")
+
+    def cfg(models, out, **kw):
+        return BenchConfig(dataset=str(linear_path), models=models, split="group", seeds=2,
+                           device="cpu", out=str(tmp_path / out), figures=False, **kw)  # fmt: skip
+
+    first = run_bench(cfg([LINEAR, small], "a"), progress=False)
+    src = first["run_dir"]
+    second = run_bench(cfg([big, LINEAR], "b"), progress=False, reuse=[src])
+    assert second["reused_fits"] == {f"{LINEAR} seed 0": src, f"{LINEAR} seed 1": src}
+    a = next(m for m in first["models"] if m["spec"] == LINEAR)
+    b = next(m for m in second["models"] if m["spec"] == LINEAR)
+    # copied, not refitted: even the wall-clock fit times are the same
+    assert a["fit_seconds_per_seed"] == b["fit_seconds_per_seed"]
+    assert a["mae_fx_per_seed"] == b["mae_fx_per_seed"]
+    assert next(m for m in second["models"] if m["spec"] == big)["n_seeds"] == 2  # fitted
+    assert first["reused_fits"] == {}
+
+    # another test fraction: other fits, refused with what differs
+    with pytest.raises(ConfigError, match="test_size"):
+        run_bench(cfg([LINEAR], "c", test_size=0.5), progress=False, reuse=[src])
+    # not a run directory
+    with pytest.raises(ConfigError, match="not a bench run"):
+        run_bench(cfg([LINEAR], "d"), progress=False, reuse=[tmp_path])
+    # the same path with other bytes: the source's journal key no longer matches
+    ds = Dataset.load(linear_path)
+    other = dataclasses.replace(ds, targets=ds.targets + 1.0).save(tmp_path / "lin.h5")
+    with pytest.raises(ConfigError, match="other dataset bytes"):
+        run_bench(
+            BenchConfig(dataset=str(other), models=[LINEAR], split="group", seeds=2,
+                        device="cpu", out=str(tmp_path / "e"), figures=False),
+            progress=False, reuse=[src],
+        )  # fmt: skip

@@ -362,6 +362,78 @@ def open_run(
     return run, journal
 
 
+#: BenchConfig fields that may differ between runs whose fits are the same fits: which
+#: models and how many seeds a run has, and where it is written.
+_REUSE_FREE = ("models", "seeds", "out", "figures")
+
+
+def reuse_fits(
+    cfg: BenchConfig,
+    journal,
+    sources: list[str | Path] | None,
+    jobs: list[tuple[str, int]],
+    splits: list[tuple[np.ndarray, np.ndarray]],
+    split_fn,
+    ds,
+) -> dict[str, str]:
+    """Copy into ``journal`` the fits of other run directories (``bench --reuse RUN_DIR``)
+    that are the same fits as this run's: the same spec and seed, on the same dataset bytes
+    (the source journal's key is recomputed on this run's dataset and must match), with
+    every other setting equal (only :data:`_REUSE_FREE` may differ) and the same train and
+    test indices for that seed (``split_fn(ds, source_config)``). Two tables that share a
+    model (seed 002's Tables 1 and 2 both hold the proposed model) then fit it once.
+    Returns ``{unit id: source run}`` of the fits copied; a source that is not such a run
+    is a :class:`ConfigError` naming what differs."""
+    from assemblykit._resume import JOURNAL_NAME, Journal, read_journal_key
+
+    reused: dict[str, str] = {}
+    mine = {k: v for k, v in cfg.to_dict().items() if k not in _REUSE_FREE}
+    for src in sources or []:
+        src = Path(src)
+        if not (src / "config.toml").is_file() or not (src / JOURNAL_NAME).is_file():
+            raise ConfigError(f"--reuse {src}: not a bench run directory (config.toml and {JOURNAL_NAME} needed)")  # fmt: skip
+        try:
+            other = BenchConfig.from_toml(src / "config.toml")
+        except ConfigError as exc:
+            raise ConfigError(f"--reuse {src}: {exc}") from None
+        other = dataclasses.replace(other, dataset=cfg.dataset)
+        theirs = {k: v for k, v in other.to_dict().items() if k not in _REUSE_FREE}
+        differ = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+        if differ:
+            raise ConfigError(
+                f"--reuse {src}: its fits are not this run's; settings differ: "
+                + ", ".join(f"{k} {theirs.get(k)!r} there, {mine.get(k)!r} here" for k in differ)
+            )
+        key = read_journal_key(src)
+        if key != run_key(other):
+            raise ConfigError(
+                f"--reuse {src}: its journal was written on other dataset bytes than "
+                f"{cfg.dataset!r} (or its config.toml was edited since)"
+            )
+        done = Journal(src, key=key).done()
+        their_splits = split_fn(ds, other)
+        for spec, seed in jobs:
+            uid = f"{spec} seed {seed}"
+            if uid in journal or uid not in done or seed >= len(their_splits):
+                continue
+            if not all(
+                np.array_equal(a, b) for a, b in zip(splits[seed], their_splits[seed], strict=True)
+            ):
+                continue  # the same seed on another split: not the same fit
+            journal.record(uid, {**done[uid], "reused_from": str(src)})
+            reused[uid] = str(src)
+    return reused
+
+
+def reused_from(journal) -> dict[str, str]:
+    """``{unit id: source run}`` of the journal's fits copied by :func:`reuse_fits`."""
+    return {
+        uid: rec["reused_from"]
+        for uid, rec in journal.done().items()
+        if isinstance(rec, dict) and rec.get("reused_from")
+    }
+
+
 def _history(est) -> list[dict[str, Any]] | None:
     """The estimator's epoch history if the journal can keep it (JSON with arrays)."""
     history = getattr(est, "history_", None)
@@ -434,6 +506,7 @@ def run_bench(
     progress: bool = True,
     run_dir: str | Path | None = None,
     workers: int | str | None = 1,
+    reuse: list[str | Path] | None = None,
 ) -> dict[str, Any]:
     """Run the comparison ``cfg`` describes; returns the JSON document also saved as
     ``metrics.json`` in the run directory (whose path is under the ``run_dir`` key).
@@ -443,11 +516,17 @@ def run_bench(
     one-thread fits of the caec CPU hvdssn took 15-18 min side by side where one
     two-thread fit took 15.5-17 alone (about 1.8 times the fits per hour). The scores are the same as in this process at that thread count (torch's
     float sums depend on it, not on the process); 1 (the default) fits here, sequentially.
+
+    ``reuse`` names other run directories whose fits of the same (spec, seed) on the same
+    data, split and settings are copied instead of refitted (:func:`reuse_fits`); the
+    document lists them under ``reused_fits``. Standard protocol only.
     """
     from assemblykit.sim.record import resolve_workers
 
     n_workers = resolve_workers(workers)
 
+    if reuse and cfg.protocol != "standard":
+        raise ConfigError(f"--reuse is offered for the standard protocol only, not {cfg.protocol!r}")  # fmt: skip
     if cfg.protocol == "teach":
         from assemblykit.teach.protocol import TeachBenchConfig, run_teach_bench
 
@@ -464,7 +543,7 @@ def run_bench(
     ds = _load(cfg)
     if kind == "regressor":
         return run_regression_bench(
-            cfg, ds, progress=progress, run_dir=run_dir, workers=n_workers
+            cfg, ds, progress=progress, run_dir=run_dir, workers=n_workers, reuse=reuse
         )
     if ds.y is None:
         raise DataError(
@@ -476,6 +555,7 @@ def run_bench(
     jobs = [(spec, seed) for spec in cfg.models for seed in range(cfg.seeds)]
     run, journal = open_run(cfg, name, run_dir, total=len(jobs))
     cfg.to_toml(run / "config.toml")
+    reuse_fits(cfg, journal, reuse, jobs, splits, _splits, ds)
 
     rows: list[dict[str, Any]] = []
     histories: dict[str, list[dict[str, Any]]] = {}
@@ -520,6 +600,7 @@ def run_bench(
                 "paired_test_note": (
                     "per-seed test accuracies; Wilcoxon signed-rank for n >= 6 seeds, paired t-test below"
                 ),
+                "reused_fits": reused_from(journal),
                 "run_dir": str(run),
             }
         )
@@ -528,6 +609,15 @@ def run_bench(
             write_bench_report(run, doc, ds, histories, cfg)
         journal.finish()
     return doc
+
+
+def _reused_text(rep, doc: dict[str, Any]) -> None:
+    """Say which fits the report holds from another run (``bench --reuse``)."""
+    by_src: dict[str, list[str]] = {}
+    for uid, src in (doc.get("reused_fits") or {}).items():
+        by_src.setdefault(src, []).append(uid)
+    for src, uids in by_src.items():
+        rep.text(f"Fits copied from the run {src} (the same data, split and settings): {', '.join(uids)}.")  # fmt: skip
 
 
 def write_bench_report(run: Path, doc: dict[str, Any], ds, histories, cfg: BenchConfig) -> None:
@@ -543,6 +633,7 @@ def write_bench_report(run: Path, doc: dict[str, Any], ds, histories, cfg: Bench
         f"Dataset {cfg.dataset}: {info['n']} samples, {info['channels']} channel(s), length "
         f"{info['length']}, classes {info['class_names']}."
     )
+    _reused_text(rep, doc)
     rep.heading("Comparison (seed 000 Table 14 columns)")
     rep.table(
         [
@@ -913,6 +1004,7 @@ def run_regression_bench(
     progress: bool = True,
     run_dir: str | Path | None = None,
     workers: int = 1,
+    reuse: list[str | Path] | None = None,
 ) -> dict[str, Any]:
     """The regression path of :func:`run_bench` (every spec a regressor)."""
     if ds.targets is None:
@@ -930,6 +1022,7 @@ def run_regression_bench(
     jobs = [(spec, seed) for spec in cfg.models for seed in range(cfg.seeds)]
     run, journal = open_run(cfg, name, run_dir, total=len(jobs))
     cfg.to_toml(run / "config.toml")
+    reuse_fits(cfg, journal, reuse, jobs, splits, regression_splits, ds)
 
     rows: list[dict[str, Any]] = []
     histories: dict[str, list[dict[str, Any]]] = {}
@@ -1004,6 +1097,7 @@ def run_regression_bench(
                     f"median of {RESPONSE_REPEATS} predict calls on one test sample after "
                     f"{RESPONSE_WARMUP} warm-up calls, device {cfg.device!r}, preprocessing included"
                 ),
+                "reused_fits": reused_from(journal),
                 "run_dir": str(run),
             }
         )
@@ -1078,6 +1172,7 @@ def write_regression_report(
         + (f", scaled; errors in {unit} via meta['target_scale']" if unit else "")
         + f". Produced by: {produced}."
     )
+    _reused_text(rep, doc)
     from assemblykit.registry import MODELS, parse_spec
 
     seeds = {MODELS.get(parse_spec(m["spec"])[0]).tags.get("seed") for m in models}
