@@ -733,3 +733,28 @@ def test_on_the_caec_twin_a_level_zero_fault_is_the_bare_twin_and_a_drift_is_see
     d = np.linalg.norm(faulty.wrench()[:3] - wrench1[:3])
     assert d == pytest.approx(2.0 * (faulty.sensor_time() - faulty.fault.t0), rel=1e-9)
     assert faulty.audit.total == 0
+
+
+def test_a_faults_run_resumes_only_under_the_same_simulator_version(tmp_path, monkeypatch):
+    # MuJoCo 4.1.0 and 4.2.0 simulate the same trial differently: a run begun under one is
+    # not resumed under the other (a new run directory), and is resumed under the same one
+    import assemblykit.sim.record as record
+    from assemblykit.control.faults import _open_faults_run
+
+    params = [{"fault": "spike", "level": 0.5, "trial": i, "seed": 0} for i in range(3)]
+    monkeypatch.setattr(record, "simulator_versions", lambda: {"mujoco": "4.1.0"})
+    run, journal = _open_faults_run(params, tmp_path, "spiral", None)
+    journal.record("spike@0.5#000000", {"success": True})
+    again, journal = _open_faults_run(params, tmp_path, "spiral", None)
+    assert again == run and len(journal) == 1
+    monkeypatch.setattr(record, "simulator_versions", lambda: {"mujoco": "4.2.0"})
+    other, journal = _open_faults_run(params, tmp_path, "spiral", None)
+    assert other != run and len(journal) == 0
+
+
+def test_simulator_versions_name_the_installed_mujoco():
+    import mujoco
+
+    from assemblykit.sim.record import simulator_versions
+
+    assert simulator_versions() == {"mujoco": mujoco.__version__}

@@ -473,7 +473,7 @@ def run_caec_trials(
     from assemblykit.control.trials import TRIAL_KEY_DROP
     from assemblykit.sim.caec import CaecConfig
     from assemblykit.sim.mpcc import ensure_offscreen_gl
-    from assemblykit.sim.record import run_episodes
+    from assemblykit.sim.record import run_episodes, simulator_versions
     from assemblykit.tasks.bench import open_run
 
     if cfg.models:
@@ -499,7 +499,7 @@ def run_caec_trials(
             })  # fmt: skip
     run_path, journal = open_run(
         cfg, "assemble-caec", run_dir, total=len(params), what="trials", drop=TRIAL_KEY_DROP,
-        extra={"scene": scene_d},
+        extra={"scene": scene_d, "simulator": simulator_versions()},
     )  # fmt: skip
     with journal.interruptible(late="complete"):
         run_path.mkdir(parents=True, exist_ok=True)

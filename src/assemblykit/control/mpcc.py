@@ -402,7 +402,7 @@ def run_mpcc_trials(
 
     from assemblykit.control.trials import TRIAL_KEY_DROP
     from assemblykit.sim.mpcc import MpccConfig, ensure_offscreen_gl
-    from assemblykit.sim.record import run_episodes
+    from assemblykit.sim.record import run_episodes, simulator_versions
     from assemblykit.tasks.bench import open_run
 
     if cfg.models:
@@ -440,7 +440,7 @@ def run_mpcc_trials(
     ]
     run, journal = open_run(
         cfg, "assemble-mpcc", run_dir, total=len(params), what="trials", drop=TRIAL_KEY_DROP,
-        extra={"scene": scene_d},
+        extra={"scene": scene_d, "simulator": simulator_versions()},
     )  # fmt: skip
     with journal.interruptible(late="complete"):
         run.mkdir(parents=True, exist_ok=True)

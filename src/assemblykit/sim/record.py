@@ -51,6 +51,7 @@ __all__ = [
     "episode_keys",
     "resolve_workers",
     "run_episodes",
+    "simulator_versions",
 ]
 
 
@@ -103,6 +104,16 @@ def resolve_workers(workers: int | str | None) -> int:
         f"workers must be 'auto' (one per CPU: {available_cpus()} here) or an int >= 1, "
         f"got {workers!r}"
     )
+
+
+def simulator_versions() -> dict[str, str]:
+    """Versions of the simulator the twins run on, for the journal keys of runs that step a
+    twin live (``assemble``, ``faults``): MuJoCo 4.1.0 and 4.2.0 simulate the same episode to
+    other taxel values, images and even targets, so a run interrupted under one and resumed
+    under the other would mix the two; with the version in the key it starts anew."""
+    import mujoco
+
+    return {"mujoco": str(mujoco.__version__)}
 
 
 def episode_keys(n: int, prefix: str = "ep") -> list[str]:
