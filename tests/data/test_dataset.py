@@ -126,6 +126,27 @@ def test_writer_appends_and_resumes(tmp_path):
     assert np.array_equal(back.X, ds.X) and np.array_equal(back.split, ds.split)
 
 
+def test_writer_resumes_only_under_the_same_resume_key(tmp_path):
+    # a recording begun under one simulator version is not continued under another (its
+    # episodes would not match); the same version resumes; the final file holds no key
+    ds = _ds()
+    out = tmp_path / "rec.h5"
+    w = DatasetWriter(out, ds.subset([0]), resume_key={"mujoco": "4.1.0"})
+    w.append(ds.subset([0, 1]), key="ep0")
+    w.close(finalize=False)
+    with pytest.raises(FormatError, match="4.1.0"):
+        DatasetWriter(out, ds.subset([0]), resume_key={"mujoco": "4.2.0"})
+    w = DatasetWriter(out, ds.subset([0]), resume_key={"mujoco": "4.1.0"})
+    assert w.done_keys == {"ep0"}
+    w.append(ds.subset(range(2, 12)), key="ep1")
+    w.close()
+    plain = tmp_path / "plain.h5"
+    with DatasetWriter(plain, ds.subset([0])) as w:
+        w.append(ds.subset([0, 1]), key="ep0")
+        w.append(ds.subset(range(2, 12)), key="ep1")
+    assert out.read_bytes() == plain.read_bytes()
+
+
 def test_writer_refuses_mismatched_batches_and_resume(tmp_path):
     ds = _ds()
     with pytest.raises(DataError, match="per-sample shape"):

@@ -437,9 +437,13 @@ class DatasetWriter:
     template : Dataset
         Gives the header (names, units, meta) and which per-sample fields every batch has;
         its samples are not written.
+    resume_key : dict, optional
+        What else the batches depend on (a recorder passes the simulator's version): kept
+        beside the header of ``.partial``, and a resume under another value is refused
+        (the finished file does not hold it, so its bytes do not depend on it).
     """
 
-    def __init__(self, path: str | Path, template: Dataset):
+    def __init__(self, path: str | Path, template: Dataset, resume_key: dict[str, Any] | None = None):
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
         self._header = _header(template)
@@ -456,6 +460,8 @@ class DatasetWriter:
         old = _read_dir_header(self.partial)
         if old is None:
             doc = {"format": FORMAT, "version": VERSION, "header": self._header}
+            if resume_key is not None:
+                doc["resume_key"] = resume_key
             tmp = self.partial / f".{_HEADER_JSON}.tmp-{os.getpid()}"
             tmp.write_text(json.dumps(doc), encoding="utf-8")
             _fsync(tmp)
@@ -467,6 +473,12 @@ class DatasetWriter:
                         f"{self.partial}: cannot resume, its {k} {old.get(k)} differs from "
                         f"{self._header.get(k)}; delete it to start again"
                     )
+            was = json.loads((self.partial / _HEADER_JSON).read_text(encoding="utf-8")).get("resume_key")
+            if resume_key is not None and was is not None and was != resume_key:
+                raise FormatError(
+                    f"{self.partial}: cannot resume, it was recorded under {was}, this run has "
+                    f"{resume_key}; its episodes would not match the rest: delete it to start again"
+                )
         self.done_keys: set[str] = set()
         self._n = 0
         self._next = 0

@@ -158,7 +158,7 @@ def _open_writer(out: Path, template: Any):
         template = load_dataset(partial)
     if not isinstance(template, Dataset):
         raise DataError(f"template must be a Dataset, got {type(template).__name__}")
-    return DatasetWriter(out, template)
+    return DatasetWriter(out, template, resume_key=simulator_versions())
 
 
 def run_episodes(
@@ -270,7 +270,7 @@ def run_episodes(
                         "out needs a Dataset"
                     )
                 if state["writer"] is None:
-                    state["writer"] = DatasetWriter(out_path, res)
+                    state["writer"] = DatasetWriter(out_path, res, resume_key=simulator_versions())
                 state["writer"].append(res, key=keys[i])
             state["next"] += 1
             if journal is not None:
