@@ -68,6 +68,7 @@ __all__ = [
     "Journal",
     "StopGuard",
     "config_key",
+    "content_digest",
     "find_unfinished",
     "interruptible",
     "read_journal_key",
@@ -419,6 +420,29 @@ class Journal:
         if not self.complete:
             self._append({"complete": True})
             self.complete = True
+
+
+def content_digest(path: str | Path | None) -> str | None:
+    """SHA-256 of a file's bytes, or of a directory's files (relative names and bytes, in
+    name order); None for None, "" or a path that does not exist. Runs that load a model by
+    its path put this in their journal key, so a model retrained into the same directory
+    starts a new run instead of resuming the old one with other predictions."""
+    import hashlib
+
+    if path is None or str(path) == "":
+        return None
+    root = Path(path)
+    if root.is_file():
+        with open(root, "rb") as fh:
+            return hashlib.file_digest(fh, "sha256").hexdigest()
+    if not root.is_dir():
+        return None
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.is_file()):
+        with open(f, "rb") as fh:
+            h.update(f.relative_to(root).as_posix().encode() + b"\0")
+            h.update(hashlib.file_digest(fh, "sha256").digest())
+    return h.hexdigest()
 
 
 def read_journal_key(run_dir: str | Path) -> str:

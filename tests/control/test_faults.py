@@ -758,3 +758,23 @@ def test_simulator_versions_name_the_installed_mujoco():
     from assemblykit.sim.record import simulator_versions
 
     assert simulator_versions() == {"mujoco": mujoco.__version__}
+
+
+def test_a_faults_run_resumes_only_on_the_same_model_files(tmp_path):
+    # a model retrained into the same directory predicts otherwise: a new run, not a resume
+    from assemblykit._resume import content_digest
+    from assemblykit.control.faults import _open_faults_run
+
+    model = tmp_path / "model"
+    model.mkdir()
+    (model / "weights.pt").write_bytes(b"first")
+    params = [{"fault": "spike", "level": 0.5, "trial": 0, "seed": 0, "model": str(model)}]
+    run, journal = _open_faults_run(params, tmp_path / "runs", "search-and-hop", None)
+    journal.record("spike@0.5#000000", {"success": True})
+    assert _open_faults_run(params, tmp_path / "runs", "search-and-hop", None)[0] == run
+    digest = content_digest(model)
+    (model / "weights.pt").write_bytes(b"second")
+    assert content_digest(model) != digest
+    other, journal = _open_faults_run(params, tmp_path / "runs", "search-and-hop", None)
+    assert other != run and len(journal) == 0
+    assert content_digest("") is None and content_digest(tmp_path / "missing") is None

@@ -465,6 +465,7 @@ def run_caec_trials(
     dicts keyed by strategy (``p_values`` by baseline); ``strategies`` holds the summaries.
     """
 
+    from assemblykit._resume import content_digest
     from assemblykit.control._caec_report import (
         plot_success_curves,
         success_curves,
@@ -499,7 +500,8 @@ def run_caec_trials(
             })  # fmt: skip
     run_path, journal = open_run(
         cfg, "assemble-caec", run_dir, total=len(params), what="trials", drop=TRIAL_KEY_DROP,
-        extra={"scene": scene_d, "simulator": simulator_versions()},
+        extra={"scene": scene_d, "simulator": simulator_versions(),
+               "models": {str(m): content_digest(m) for m in cfg.models}},
     )  # fmt: skip
     with journal.interruptible(late="complete"):
         run_path.mkdir(parents=True, exist_ok=True)

@@ -1227,16 +1227,18 @@ def _unit_key(p: dict[str, Any]) -> str:
 def _open_faults_run(params: list[dict[str, Any]], out: Any, strategy: str, run_dir: Any):
     """``(run directory, Journal)``: ``run_dir`` when given, else the newest unfinished run
     of the same trials under ``out/faults-<strategy>/`` (resumed), else a new one. The key
-    is a hash of every trial's parameters and the simulator's version, so only a run of the
-    same trials on the same MuJoCo is resumed."""
+    is a hash of every trial's parameters, the simulator's version and the model files'
+    contents, so only a run of the same trials on the same MuJoCo and model is resumed."""
     import sys
     from pathlib import Path
 
-    from assemblykit._resume import Journal, config_key, find_unfinished
+    from assemblykit._resume import Journal, config_key, content_digest, find_unfinished
     from assemblykit.evaluate import make_run_dir
     from assemblykit.sim.record import simulator_versions
 
-    key = config_key({"faults": params, "simulator": simulator_versions()})
+    models = sorted({str(p["model"]) for p in params if p.get("model")})
+    key = config_key({"faults": params, "simulator": simulator_versions(),
+                      "models": {m: content_digest(m) for m in models}})  # fmt: skip
     run = Path(run_dir) if run_dir else find_unfinished(out, key, f"faults-{strategy}/*")
     if run is None:
         run = make_run_dir(out, f"faults-{strategy}")

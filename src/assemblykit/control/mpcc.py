@@ -400,6 +400,7 @@ def run_mpcc_trials(
     dicts strategy -> value (module docstring); ``strategies`` holds the full summaries.
     """
 
+    from assemblykit._resume import content_digest
     from assemblykit.control.trials import TRIAL_KEY_DROP
     from assemblykit.sim.mpcc import MpccConfig, ensure_offscreen_gl
     from assemblykit.sim.record import run_episodes, simulator_versions
@@ -440,7 +441,8 @@ def run_mpcc_trials(
     ]
     run, journal = open_run(
         cfg, "assemble-mpcc", run_dir, total=len(params), what="trials", drop=TRIAL_KEY_DROP,
-        extra={"scene": scene_d, "simulator": simulator_versions()},
+        extra={"scene": scene_d, "simulator": simulator_versions(),
+               "models": {str(m): content_digest(m) for m in cfg.models}},
     )  # fmt: skip
     with journal.interruptible(late="complete"):
         run.mkdir(parents=True, exist_ok=True)

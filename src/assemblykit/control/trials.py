@@ -258,6 +258,7 @@ def run_peg_trials(
     run_dir : path, optional
         Default ``cfg.out/assemble-peg/<timestamp>``.
     """
+    from assemblykit._resume import content_digest
     from assemblykit.sim.record import simulator_versions
     from assemblykit.tasks.bench import open_run
 
@@ -284,7 +285,8 @@ def run_peg_trials(
     ]
     run, journal = open_run(
         cfg, "assemble-peg", run_dir, total=cfg.trials, what="trials", drop=TRIAL_KEY_DROP,
-        extra={"scene": scene_d, "simulator": simulator_versions()},
+        extra={"scene": scene_d, "simulator": simulator_versions(),
+               "models": {str(m): content_digest(m) for m in [cfg.model]}},
     )  # fmt: skip
     with journal.interruptible(late="complete"):
         doc = _finish_peg_trials(cfg, params, run, journal, scene_d, limits, ray_address, progress)
