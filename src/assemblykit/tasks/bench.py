@@ -314,15 +314,12 @@ def run_key(cfg: Config, drop: tuple[str, ...] = ("out", "figures")) -> str:
     bytes at the same path resume it whenever they were written, so a dataset that
     ``simulate`` regenerates from the same config and seed (byte-identical, whatever the
     worker count) continues a run kept from another machine (``--resume RUN_DIR``)."""
-    import hashlib
-
-    from assemblykit._resume import config_key
+    from assemblykit._resume import config_key, content_digest
 
     d = {k: v for k, v in cfg.to_dict().items() if k not in drop}
     path = Path(str(getattr(cfg, "dataset", "")))
     if path.is_file():
-        with open(path, "rb") as f:
-            d["dataset_sha256"] = hashlib.file_digest(f, "sha256").hexdigest()
+        d["dataset_sha256"] = content_digest(path)
     return config_key(d)
 
 
