@@ -74,7 +74,8 @@ def test_strategies_are_registered():
     assert isinstance(STRATEGIES.create("spiral", pitch_mm=0.5), SpiralSearch)
 
 
-@pytest.mark.parametrize("bad", [{"cycle_s": 0}, {"drop_fraction": 1.5}])
+@pytest.mark.parametrize("bad", [{"cycle_s": 0}, {"drop_fraction": 1.5}, {"stall_cycles": 0},
+                                 {"stall_cycles": 2.5}, {"stall_cycles": True}])  # fmt: skip
 def test_bad_parameters_are_refused(bad):
     from assemblykit.errors import ConfigError
 
@@ -210,3 +211,40 @@ def test_a_lateral_jam_yields_along_the_push_instead_of_searching_on():
     off.phase, off.contact_z = "search", 0.0
     obs["wrench"][:3] = [-15.0, 20.0, 30.0]
     assert np.hypot(*off.select_action(obs).move_mm[:2]) < 0.2 and off.n_yields == 0
+
+
+def test_an_insert_that_stalls_on_the_floor_unloads_and_ends_blocked():
+    # the floor 2 mm down lies above the 2.5 mm target: what a misjudged depth looks like
+    robot = FakeRobot(start_mm=(0.0, 0.0, 1.0), hole_depth_mm=2.0)
+    strat = StraightDescent()
+    res = run_strategy(robot, strat, limits=SafetyLimits(), time_limit_s=5.0, record=True)
+    assert res.status == "blocked" and not res.success
+    assert strat.n_stalled == strat.stall_cycles == 10
+    assert robot.pose()[2] == pytest.approx(-2.0)  # it got in, to the floor
+    assert robot.wrench()[2] < strat.approach_slow_n  # unloaded before it ended
+    assert 4 in res.trace["phase"] and res.seconds < 1.5
+    assert res.peak_force <= strat.backoff_force_n + 2.0 and sum(res.safety_counts.values()) == 0
+    # without the stall rule the same insert presses on into the floor until the time limit
+    robot = FakeRobot(start_mm=(0.0, 0.0, 1.0), hole_depth_mm=2.0)
+    res = run_strategy(robot, StraightDescent(stall_cycles=None), time_limit_s=3.0)
+    assert res.status == "time_limit" and robot.wrench()[2] >= 30.0
+
+
+def test_the_stall_count_restarts_when_the_insert_gains_depth_again():
+    strat = StraightDescent(stall_cycles=3)
+    strat.phase, strat.insert_z, strat.cmd_z = "insert", -0.4, -0.4
+    obs = {"pose": np.array([0, 0, -1.0, 0, 0, 0.0]), "wrench": np.array([0, 0, 31.0, 0, 0, 0]),
+           "history": None, "channel_names": (), "time": 0.0}  # fmt: skip
+    phases = [strat.select_action(obs).phase for _ in range(3)]  # 1st sets the depth, 2 counted
+    assert phases == ["insert"] * 3 and strat.n_stalled == 2
+    obs["pose"][2] = -1.06  # 0.06 mm deeper: progress, the count starts again
+    assert strat.select_action(obs).phase == "insert" and strat.n_stalled == 0
+    obs["wrench"][2] = 20.0  # under the search force: not counted
+    assert strat.select_action(obs).phase == "insert" and strat.n_stalled == 0
+    obs["wrench"][2] = 31.0
+    assert [strat.select_action(obs).phase for _ in range(3)] == ["insert", "insert", "blocked"]
+    a = strat.select_action(obs)  # still loaded: lift
+    assert a.phase == "blocked" and not a.done and a.move_mm[2] == pytest.approx(strat.max_dz_mm)
+    obs["wrench"][2] = 1.0
+    a = strat.select_action(obs)
+    assert a.done and a.phase == "blocked"

@@ -13,7 +13,7 @@ from assemblykit.errors import ConfigError, SafetyError
 
 __all__ = ["EpisodeResult", "observe", "run_strategy"]
 
-PHASE_CODES = {"approach": 0, "search": 1, "insert": 2, "done": 3}
+PHASE_CODES = {"approach": 0, "search": 1, "insert": 2, "done": 3, "blocked": 4}
 
 
 def observe(robot: Any, history_samples: int = 0) -> dict[str, Any]:
@@ -34,7 +34,8 @@ def observe(robot: Any, history_samples: int = 0) -> dict[str, Any]:
 class EpisodeResult:
     """What one run of a strategy on one start state gave.
 
-    ``status`` is ``"success"``, ``"time_limit"``, ``"step_limit"`` or ``"safety"``;
+    ``status`` is ``"success"``, ``"blocked"`` (the strategy ended without success, e.g.
+    an insert that stalled), ``"time_limit"``, ``"step_limit"`` or ``"safety"``;
     ``seconds`` and ``steps`` (control cycles) count from the first cycle; ``peak_force``
     is the largest ``|F|`` at any sensor sample [N]; ``safety_events`` lists the
     violations; ``latency_s`` the wall time of each predict-and-command step; ``trace``
@@ -123,7 +124,7 @@ def run_strategy(
             t_start = _time.perf_counter()
             action = strategy.select_action(obs)
             if action.done:
-                status = "success"
+                status = "blocked" if action.phase == "blocked" else "success"
                 break
             safe.move_relative(action.move_mm)
             latency.append(_time.perf_counter() - t_start)

@@ -25,7 +25,14 @@ The peg strategies share one phase machine (:class:`ForceSearch`):
     sinking ``drop_depth_mm`` below the contact height means the hole is found (a force
     drop alone can be a stick-slip bounce):
     descend at ``insert_speed_mm_s`` to ``target_depth_mm`` below the plate surface; if the
-    force builds up again before any depth is gained, go back to ``search``.
+    force builds up again before any depth is gained, go back to ``search``;
+``blocked``
+    the insert gained depth, then stalled: ``Fz`` at or above the search force for
+    ``stall_cycles`` cycles without another 0.05 mm of depth. The peg is on the hole's
+    bottom above the believed target (a depth misjudged, e.g. a calibration error) or
+    wedged in the bore; pressing on gains nothing and loads the jam. The strategy lifts
+    until ``Fz`` is under ``approach_slow_n`` and ends the trial unsuccessfully (the
+    loop's status ``"blocked"``).
 
 A trial succeeds when the TCP is ``target_depth_mm`` below the surface (in any phase).
 
@@ -71,7 +78,7 @@ __all__ = [
     "StraightDescent",
 ]
 
-PHASES = ("approach", "search", "insert", "done")
+PHASES = ("approach", "search", "insert", "blocked", "done")
 
 # Error areas of the peg dataset (assemblykit.sim.peg.AREA_NAMES: 45-degree sectors of the
 # error direction e = peg - hole, E = +x, counter-clockwise); the correcting move is -e.
@@ -196,6 +203,15 @@ class ForceSearch:
         spring, not ``Fz``, took ``|F|`` to 38-40 N in ``assemblykit faults`` trials without
         any fault (``Fz`` was 23 N). None turns it off.
     max_yield_mm : float, default 0.5
+    stall_cycles : int or None, default 10
+        Insert stall (our addition): this many insert cycles at ``Fz >= search_force_n``
+        without 0.05 mm more depth end the trial as ``blocked`` (after unloading); None
+        presses on until the time limit, as before. Under a 1 mm calibration error the
+        believed target lies below the hole's floor, and pressing 30-36 N into the floor
+        with a 16 N lateral wall contact, one wall contact's release moved the load within
+        one 1 ms physics step and the true ``|F|`` jumped 36 -> 43 N (``assemblykit faults
+        --strategy search-and-hop``, calibration-drift 1): no reaction at the control rate
+        catches that, only not pressing on into a stall does.
     """
 
     name = "force-search"
@@ -222,6 +238,7 @@ class ForceSearch:
         arm_compliance_mm_per_n: float = 0.05,
         max_lateral_force_n: float | None = 20.0,
         max_yield_mm: float = 0.5,
+        stall_cycles: int | None = 10,
     ):
         _positive(
             type(self).__name__, contact_force_n=contact_force_n, search_region_mm=search_region_mm,
@@ -275,6 +292,13 @@ class ForceSearch:
             None if max_lateral_force_n is None else float(max_lateral_force_n)
         )
         self.max_yield_mm = float(max_yield_mm)
+        if stall_cycles is not None and (
+            isinstance(stall_cycles, bool) or not isinstance(stall_cycles, int) or stall_cycles < 1
+        ):
+            raise ConfigError(
+                f"{type(self).__name__}: stall_cycles must be an int >= 1 or None, got {stall_cycles!r}"
+            )
+        self.stall_cycles = stall_cycles
         self.max_following_mm = None if max_following_mm is None else float(max_following_mm)
         self.arm_compliance_mm_per_n = float(arm_compliance_mm_per_n)
         self.reset()
@@ -288,6 +312,8 @@ class ForceSearch:
         self.n_backoffs = 0
         self.n_gated = 0  # cycles whose downward command the following-error gate shortened
         self.n_yields = 0  # cycles of lateral yield (max_lateral_force_n)
+        self.insert_best_z: float | None = None  # deepest z of the current insert
+        self.n_stalled = 0  # insert cycles at the search force without new depth
         self.cmd_z: float | None = None  # the strategy's own integral of its z commands
         self._reset_search()
 
@@ -355,6 +381,15 @@ class ForceSearch:
             move[2] = -allowed
             self.n_gated += 1
 
+    def _stalled(self, z: float, fz: float) -> bool:
+        """Count an insert cycle towards the stall (``stall_cycles``); True: stalled."""
+        if self.insert_best_z is None or z < self.insert_best_z - 0.05:
+            self.insert_best_z, self.n_stalled = z, 0
+            return False
+        if fz >= self.search_force_n:
+            self.n_stalled += 1
+        return self.stall_cycles is not None and self.n_stalled >= self.stall_cycles
+
     def _action(self, obs: dict[str, Any]) -> Action:
         z = float(obs["pose"][2])
         fz = float(obs["wrench"][2])
@@ -376,10 +411,17 @@ class ForceSearch:
         if self.phase == "insert":
             if fz >= self.search_force_n and z >= (self.insert_z or 0.0) - 0.05:
                 self.phase = "search"  # blocked before gaining depth: a false drop
+                self.insert_best_z, self.n_stalled = None, 0
+            elif self._stalled(z, fz):
+                self.phase = "blocked"
             else:
                 return Action(
                     np.array([0.0, 0.0, -self.insert_speed_mm_s * self.cycle_s]), phase="insert"
                 )
+        if self.phase == "blocked":  # unload, then end without success
+            if fz < self.approach_slow_n:
+                return Action(np.zeros(3), done=True, phase="blocked")
+            return Action(np.array([0.0, 0.0, self.max_dz_mm]), phase="blocked")
         # search
         dropped = z < (self.contact_z if self.contact_z is not None else 0.0) - self.drop_depth_mm
         if fz < self.drop_fraction * self.search_force_n and dropped:

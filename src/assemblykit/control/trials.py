@@ -216,7 +216,7 @@ def summarise_trials(
             **safety_counts(mine, max_force_n),
             "status_counts": {
                 s: sum(r["status"] == s for r in mine)
-                for s in ("success", "time_limit", "step_limit", "safety")
+                for s in ("success", "blocked", "time_limit", "step_limit", "safety")
             },
             "cycle_latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat else None,
             "cycle_latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat else None,
