@@ -422,13 +422,35 @@ class Journal:
             self.complete = True
 
 
-def content_digest(path: str | Path | None) -> str | None:
-    """SHA-256 of a file's bytes, or of a directory's files (relative names and bytes, in
-    name order); None for None, "" or a path that does not exist. Runs that load a model by
-    its path put this in their journal key, so a model retrained into the same directory
-    starts a new run instead of resuming the old one with other predictions."""
-    import hashlib
+#: Files of a model directory that no loader reads (reports and figures of its run).
+_REPORT_SUFFIXES = frozenset({".md", ".html", ".png", ".gif", ".jpg", ".svg", ".log", ".jsonl"})
 
+
+def _timeless(doc: Any) -> Any:
+    """``doc`` without run timings: keys ``dur`` (skorch's epoch seconds) and ``*_seconds``."""
+    if isinstance(doc, dict):
+        return {
+            k: _timeless(v)
+            for k, v in doc.items()
+            if not (k == "dur" or (isinstance(k, str) and k.endswith("_seconds")))
+        }
+    if isinstance(doc, list):
+        return [_timeless(v) for v in doc]
+    return doc
+
+
+def content_digest(path: str | Path | None) -> str | None:
+    """SHA-256 of a file's bytes, or of a directory's model files; None for None, "" or a
+    path that does not exist. Runs that load a model by its path put this in their journal
+    key, so a model retrained into the same directory with other weights starts a new run
+    instead of resuming the old one with other predictions.
+
+    For a directory: relative names and contents, in name order, of every file but the
+    run's reports and figures (``.md``, ``.html``, ``.png``, ``.gif``, ``.jpg``, ``.svg``,
+    ``.log``, ``.jsonl``); a JSON file counts without its timings (keys ``dur`` and
+    ``*_seconds``), so a retraining that gives the same weights and settings in another
+    wall time gives the same digest.
+    """
     if path is None or str(path) == "":
         return None
     root = Path(path)
@@ -439,8 +461,19 @@ def content_digest(path: str | Path | None) -> str | None:
         return None
     h = hashlib.sha256()
     for f in sorted(p for p in root.rglob("*") if p.is_file()):
+        if f.suffix.lower() in _REPORT_SUFFIXES:
+            continue
+        h.update(f.relative_to(root).as_posix().encode() + b"\0")
+        if f.suffix.lower() == ".json":
+            try:
+                doc = json.loads(f.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, ValueError):
+                doc = None  # not JSON after all: its bytes count
+            else:
+                text = json.dumps(_timeless(doc), sort_keys=True, allow_nan=True)
+                h.update(b"json\0" + hashlib.sha256(text.encode()).digest())
+                continue
         with open(f, "rb") as fh:
-            h.update(f.relative_to(root).as_posix().encode() + b"\0")
             h.update(hashlib.file_digest(fh, "sha256").digest())
     return h.hexdigest()
 

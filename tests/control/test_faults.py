@@ -778,3 +778,29 @@ def test_a_faults_run_resumes_only_on_the_same_model_files(tmp_path):
     other, journal = _open_faults_run(params, tmp_path / "runs", "search-and-hop", None)
     assert other != run and len(journal) == 0
     assert content_digest("") is None and content_digest(tmp_path / "missing") is None
+
+
+def test_a_model_retrained_to_the_same_weights_has_the_same_digest(tmp_path):
+    # epoch durations, fit seconds and the run's report differ between two trainings that
+    # give the same weights; what the loader reads (weights, settings) decides the digest
+    import json
+
+    from assemblykit._resume import content_digest
+
+    def model_dir(name, weights, dur, lr=0.001, report="fit in 12 s"):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "weights.safetensors").write_bytes(weights)
+        meta = {"params": {"lr": lr}, "history": [{"epoch": 1, "train_loss": 0.5, "dur": dur}]}
+        (d / "model.json").write_text(json.dumps(meta))
+        (d / "caec_model.json").write_text(json.dumps({"seed": 0, "fit_seconds": dur * 20}))
+        (d / "report.md").write_text(report)
+        return d
+
+    first = content_digest(model_dir("a", b"w1", 151.7))
+    assert content_digest(model_dir("b", b"w1", 117.0, report="fit in 9 s")) == first
+    assert content_digest(model_dir("c", b"w2", 151.7)) != first  # other weights
+    assert content_digest(model_dir("d", b"w1", 151.7, lr=0.01)) != first  # other settings
+    bad = model_dir("e", b"w1", 151.7)
+    (bad / "model.json").write_text("{not json")  # unreadable JSON counts by its bytes
+    assert content_digest(bad) not in (None, first)
