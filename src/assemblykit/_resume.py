@@ -468,7 +468,7 @@ def content_digest(path: str | Path | None) -> str | None:
             try:
                 doc = json.loads(f.read_text(encoding="utf-8"))
             except (OSError, UnicodeDecodeError, ValueError):
-                doc = None  # not JSON after all: its bytes count
+                pass  # not JSON after all: its bytes count
             else:
                 text = json.dumps(_timeless(doc), sort_keys=True, allow_nan=True)
                 h.update(b"json\0" + hashlib.sha256(text.encode()).digest())

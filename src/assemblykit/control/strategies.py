@@ -79,6 +79,8 @@ __all__ = [
 ]
 
 PHASES = ("approach", "search", "insert", "blocked", "done")
+#: Depth an insert must add to count as progress [mm] (false drop and stall tests).
+_DEPTH_GAIN_MM = 0.05
 
 # Error areas of the peg dataset (assemblykit.sim.peg.AREA_NAMES: 45-degree sectors of the
 # error direction e = peg - hole, E = +x, counter-clockwise); the correcting move is -e.
@@ -383,7 +385,7 @@ class ForceSearch:
 
     def _stalled(self, z: float, fz: float) -> bool:
         """Count an insert cycle towards the stall (``stall_cycles``); True: stalled."""
-        if self.insert_best_z is None or z < self.insert_best_z - 0.05:
+        if self.insert_best_z is None or z < self.insert_best_z - _DEPTH_GAIN_MM:
             self.insert_best_z, self.n_stalled = z, 0
             return False
         if fz >= self.search_force_n:
@@ -409,7 +411,7 @@ class ForceSearch:
                 )
                 return Action(np.array([0.0, 0.0, -v * self.cycle_s]), phase="approach")
         if self.phase == "insert":
-            if fz >= self.search_force_n and z >= (self.insert_z or 0.0) - 0.05:
+            if fz >= self.search_force_n and z >= (self.insert_z or 0.0) - _DEPTH_GAIN_MM:
                 self.phase = "search"  # blocked before gaining depth: a false drop
                 self.insert_best_z, self.n_stalled = None, 0
             elif self._stalled(z, fz):
