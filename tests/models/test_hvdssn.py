@@ -242,6 +242,24 @@ def test_save_load_round_trip_is_exact(fitted, data, tmp_path):
         load_hvdssn(tmp_path / "m")
 
 
+def test_a_refit_with_the_same_seed_saves_the_same_bytes(fitted, data, tmp_path):
+    """`faults`/`assemble` journals key on the model directory's content digest, so a run
+    resumes after a retrain only if the same seed gives the same weights: it does (CPU, one
+    thread), and another seed does not."""
+    from assemblykit._resume import content_digest
+
+    X, y, groups = data
+    again = MODELS.create("hvdssn", max_epochs=2, **COMMON).fit(X, y, sequence_ids=groups)
+    other = MODELS.create("hvdssn", max_epochs=2, **{**COMMON, "random_state": 1})
+    other.fit(X, y, sequence_ids=groups)
+    for name, est in (("a", fitted), ("b", again), ("c", other)):
+        save_hvdssn(est, tmp_path / name)
+    weights = [(tmp_path / n / "weights.safetensors").read_bytes() for n in "abc"]
+    assert weights[0] == weights[1] and weights[0] != weights[2]
+    digests = [content_digest(tmp_path / n) for n in "abc"]
+    assert digests[0] == digests[1] != digests[2]
+
+
 def test_onnx_step_graph_matches_torch(fitted, data, tmp_path):
     X, _, groups = data
     path = export_step_onnx(fitted, tmp_path / "model.onnx", example=X[:3])
