@@ -223,11 +223,14 @@ def test_an_insert_that_stalls_on_the_floor_unloads_and_ends_blocked():
     assert robot.pose()[2] == pytest.approx(-2.0)  # it got in, to the floor
     assert robot.wrench()[2] < strat.approach_slow_n  # unloaded before it ended
     assert 4 in res.trace["phase"] and res.seconds < 1.5
-    assert res.peak_force <= strat.backoff_force_n + 2.0 and sum(res.safety_counts.values()) == 0
-    # without the stall rule the same insert presses on into the floor until the time limit
+    # the insert is held at the search force, not pressed on towards the 36 N back-off
+    assert res.peak_force <= strat.search_force_n + 1.0 and sum(res.safety_counts.values()) == 0
+    # without the stall rule the same insert holds the press on the floor until the time limit
     robot = FakeRobot(start_mm=(0.0, 0.0, 1.0), hole_depth_mm=2.0)
-    res = run_strategy(robot, StraightDescent(stall_cycles=None), time_limit_s=3.0)
-    assert res.status == "time_limit" and robot.wrench()[2] >= 30.0
+    strat = StraightDescent(stall_cycles=None)
+    res = run_strategy(robot, strat, time_limit_s=3.0)
+    assert res.status == "time_limit" and robot.wrench()[2] >= 0.9 * strat.search_force_n
+    assert res.peak_force <= strat.search_force_n + 1.0
 
 
 def test_the_stall_count_restarts_when_the_insert_gains_depth_again():
@@ -235,8 +238,10 @@ def test_the_stall_count_restarts_when_the_insert_gains_depth_again():
     strat.phase, strat.insert_z, strat.cmd_z = "insert", -0.4, -0.4
     obs = {"pose": np.array([0, 0, -1.0, 0, 0, 0.0]), "wrench": np.array([0, 0, 31.0, 0, 0, 0]),
            "history": None, "channel_names": (), "time": 0.0}  # fmt: skip
-    phases = [strat.select_action(obs).phase for _ in range(3)]  # 1st sets the depth, 2 counted
-    assert phases == ["insert"] * 3 and strat.n_stalled == 2
+    acts = [strat.select_action(obs) for _ in range(3)]  # 1st sets the depth, 2 counted
+    assert [a.phase for a in acts] == ["insert"] * 3 and strat.n_stalled == 2
+    # at 31 N the insert runs the force loop (a small lift), it does not press on
+    assert all(a.move_mm[2] == pytest.approx(strat.force_gain_mm_per_n * 1.0) for a in acts)
     obs["pose"][2] = -1.06  # 0.06 mm deeper: progress, the count starts again
     assert strat.select_action(obs).phase == "insert" and strat.n_stalled == 0
     obs["wrench"][2] = 20.0  # under the search force: not counted

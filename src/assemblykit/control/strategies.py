@@ -208,12 +208,21 @@ class ForceSearch:
     stall_cycles : int or None, default 10
         Insert stall (our addition): this many insert cycles at ``Fz >= search_force_n``
         without 0.05 mm more depth end the trial as ``blocked`` (after unloading); None
-        presses on until the time limit, as before. Under a 1 mm calibration error the
-        believed target lies below the hole's floor, and pressing 30-36 N into the floor
-        with a 16 N lateral wall contact, one wall contact's release moved the load within
-        one 1 ms physics step and the true ``|F|`` jumped 36 -> 43 N (``assemblykit faults
+        holds the press until the time limit. Under a 1 mm calibration error the believed
+        target lies below the hole's floor, and pressing 30-36 N into the floor with a 16 N
+        lateral wall contact, one wall contact's release moved the load within one 1 ms
+        physics step and the true ``|F|`` jumped 36 -> 43 N (``assemblykit faults
         --strategy search-and-hop``, calibration-drift 1): no reaction at the control rate
         catches that, only not pressing on into a stall does.
+
+    An insert cycle that starts at ``Fz >= search_force_n`` (after the insert gained depth;
+    before, it is a false drop and the search resumes) runs the search's force loop instead
+    of pressing on: an insert is never loaded harder than the search. Before (session 10),
+    the insert's 5 mm/s into a floor or a jam took ``Fz`` on to ``backoff_force_n`` within
+    the stall count, and at 36 N a contact letting go within one 2 ms sample reached a true
+    39.7 N, 0.3 N under the limit (``assemblykit faults --strategy straight-descent
+    --error-mm 0.5 --time-limit 5``, calibration-drift 1, trial 87: 36.3 -> 39.7 N in one
+    sample, then 0.4 N).
     """
 
     name = "force-search"
@@ -416,6 +425,8 @@ class ForceSearch:
                 self.insert_best_z, self.n_stalled = None, 0
             elif self._stalled(z, fz):
                 self.phase = "blocked"
+            elif fz >= self.search_force_n:  # held at the search force, not pressed harder
+                return Action(np.array([0.0, 0.0, self._force_dz(fz)]), phase="insert")
             else:
                 return Action(
                     np.array([0.0, 0.0, -self.insert_speed_mm_s * self.cycle_s]), phase="insert"
@@ -433,14 +444,17 @@ class ForceSearch:
                 np.array([0.0, 0.0, -self.insert_speed_mm_s * self.cycle_s]), phase="insert"
             )
         xy = np.asarray(self.search_move(obs), dtype=float)
-        dz = float(
+        return Action(np.array([xy[0], xy[1], self._force_dz(fz)]), phase="search")
+
+    def _force_dz(self, fz: float) -> float:
+        """The force loop's z move: ``gain * (Fz - search_force_n)``, within ``max_dz_mm``."""
+        return float(
             np.clip(
                 self.force_gain_mm_per_n * (fz - self.search_force_n),
                 -self.max_dz_mm,
                 self.max_dz_mm,
             )
         )
-        return Action(np.array([xy[0], xy[1], dz]), phase="search")
 
 
 class StraightDescent(ForceSearch):
