@@ -423,16 +423,25 @@ class Journal:
 
 
 #: Files of a model directory that no loader reads (reports and figures of its run).
-_REPORT_SUFFIXES = frozenset({".md", ".html", ".png", ".gif", ".jpg", ".svg", ".log", ".jsonl"})
+#: a run's reports, figures, tables and configuration records: no model loader reads them
+#: (a tune run directory's ``config.toml`` holds its output root, ``trials.csv`` each trial's
+#: wall seconds)
+_REPORT_SUFFIXES = frozenset(
+    {".md", ".html", ".png", ".gif", ".jpg", ".svg", ".log", ".jsonl", ".csv", ".toml"}
+)
 
 
 def _timeless(doc: Any) -> Any:
-    """``doc`` without run timings: keys ``dur`` (skorch's epoch seconds) and ``*_seconds``."""
+    """``doc`` without run timings and where the run was written: keys ``dur`` (skorch's
+    epoch seconds), ``seconds``, ``*_seconds`` and ``run_dir``."""
     if isinstance(doc, dict):
         return {
             k: _timeless(v)
             for k, v in doc.items()
-            if not (k == "dur" or (isinstance(k, str) and k.endswith("_seconds")))
+            if not (
+                k in ("dur", "seconds", "run_dir")
+                or (isinstance(k, str) and k.endswith("_seconds"))
+            )
         }
     if isinstance(doc, list):
         return [_timeless(v) for v in doc]
@@ -446,10 +455,11 @@ def content_digest(path: str | Path | None) -> str | None:
     instead of resuming the old one with other predictions.
 
     For a directory: relative names and contents, in name order, of every file but the
-    run's reports and figures (``.md``, ``.html``, ``.png``, ``.gif``, ``.jpg``, ``.svg``,
-    ``.log``, ``.jsonl``); a JSON file counts without its timings (keys ``dur`` and
-    ``*_seconds``), so a retraining that gives the same weights and settings in another
-    wall time gives the same digest.
+    run's reports, figures and records (``.md``, ``.html``, ``.png``, ``.gif``, ``.jpg``,
+    ``.svg``, ``.log``, ``.jsonl``, ``.csv``, ``.toml``); a JSON file counts without its
+    timings and its own path (keys ``dur``, ``seconds``, ``*_seconds``, ``run_dir``), so a
+    retraining (or a ``tune`` into another folder) that gives the same weights and settings
+    in another wall time gives the same digest.
     """
     if path is None or str(path) == "":
         return None

@@ -804,3 +804,15 @@ def test_a_model_retrained_to_the_same_weights_has_the_same_digest(tmp_path):
     bad = model_dir("e", b"w1", 151.7)
     (bad / "model.json").write_text("{not json")  # unreadable JSON counts by its bytes
     assert content_digest(bad) not in (None, first)
+    # a tune run directory's records: its output root, per-trial seconds, the metrics' timings
+    tuned = model_dir("f", b"w1", 99.0)
+    (tuned / "config.toml").write_text('out = "runs2"\ntrials = 10\n')
+    (tuned / "trials.csv").write_text("trial,mae,seconds\n0,1.02,16.4\n")
+    (tuned / "metrics.json").write_text(json.dumps({"trials": [{"mae": 1.02, "seconds": 16.4}], "run_dir": "runs2/t/1"}))  # fmt: skip
+    again = model_dir("g", b"w1", 51.0)
+    (again / "config.toml").write_text('out = "runs"\ntrials = 10\n')
+    (again / "trials.csv").write_text("trial,mae,seconds\n0,1.02,22.6\n")
+    (again / "metrics.json").write_text(json.dumps({"trials": [{"mae": 1.02, "seconds": 22.6}], "run_dir": "runs/t/2"}))  # fmt: skip
+    assert content_digest(tuned) == content_digest(again)
+    (again / "metrics.json").write_text(json.dumps({"trials": [{"mae": 0.99, "seconds": 22.6}]}))
+    assert content_digest(tuned) != content_digest(again)  # other scores: another model
