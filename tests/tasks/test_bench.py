@@ -149,3 +149,20 @@ def test_bench_config_file_needs_no_dataset_flag_and_flags_given_override_it(tmp
 
     res = runner.invoke(app, ["bench", "--model", "knn-dtw", "--out", str(tmp_path)])
     assert res.exit_code == 2 and "bench needs --dataset and --model" in res.output
+
+
+def test_the_journal_key_of_a_folder_dataset_follows_its_files(tmp_path):
+    # teaching demonstrations are a folder of CSVs: a changed or added file is another run
+    from assemblykit.tasks.bench import run_key
+
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    (demos / "circle_000.csv").write_text("t,x,y\n0,0,0\n0.01,1,0\n")
+    cfg = BenchConfig(dataset=str(demos), models=["knn-dtw"])
+    key = run_key(cfg)
+    assert run_key(cfg) == key
+    (demos / "circle_000.csv").write_text("t,x,y\n0,0,0\n0.01,2,0\n")
+    changed = run_key(cfg)
+    assert changed != key
+    (demos / "line_000.csv").write_text("t,x,y\n0,0,0\n")
+    assert run_key(cfg) not in (key, changed)

@@ -309,18 +309,36 @@ def pairwise_tests(
 
 
 def run_key(cfg: Config, drop: tuple[str, ...] = ("out", "figures")) -> str:
-    """The journal key of a run: its configuration (without where it is written) and,
-    for a dataset file, the SHA-256 of its bytes. A changed dataset is a new run; the same
-    bytes at the same path resume it whenever they were written, so a dataset that
-    ``simulate`` regenerates from the same config and seed (byte-identical, whatever the
-    worker count) continues a run kept from another machine (``--resume RUN_DIR``)."""
+    """The journal key of a run: its configuration (without where it is written) and the
+    SHA-256 of its dataset's bytes: a file's, or for a folder (teaching CSVs) every file's
+    under it with its relative name. A changed dataset is a new run; the same bytes at the
+    same path resume it whenever they were written, so a dataset that ``simulate``
+    regenerates from the same config and seed (byte-identical, whatever the worker count)
+    continues a run kept from another machine (``--resume RUN_DIR``). An archive name is
+    keyed by the name (the shipped archives do not change under a release)."""
     from assemblykit._resume import config_key, content_digest
 
     d = {k: v for k, v in cfg.to_dict().items() if k not in drop}
     path = Path(str(getattr(cfg, "dataset", "")))
     if path.is_file():
         d["dataset_sha256"] = content_digest(path)
+    elif path.is_dir() and str(path) not in ("", "."):
+        d["dataset_sha256"] = _folder_digest(path)
     return config_key(d)
+
+
+def _folder_digest(root: Path) -> str:
+    """SHA-256 over every file under ``root`` (relative name and bytes, in name order): a
+    data folder's digest, where every file is data (unlike a model directory's
+    :func:`~assemblykit._resume.content_digest`, which leaves the run's records out)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.is_file()):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0")
+        with open(f, "rb") as fh:
+            h.update(hashlib.file_digest(fh, "sha256").digest())
+    return h.hexdigest()
 
 
 def open_run(
