@@ -184,7 +184,8 @@ def test_the_following_error_gate_leaves_an_unlagged_press_alone():
 
 @pytest.mark.parametrize("bad", [{"max_following_mm": 0.0}, {"arm_compliance_mm_per_n": -1.0},
                                  {"arm_compliance_mm_per_n": float("nan")},
-                                 {"max_lateral_force_n": 0.0}, {"max_yield_mm": -0.1}])  # fmt: skip
+                                 {"max_lateral_force_n": 0.0}, {"max_yield_mm": -0.1},
+                                 {"insert_lateral_force_n": -1.0}])  # fmt: skip
 def test_bad_gate_parameters_are_refused(bad):
     from assemblykit.errors import ConfigError
 
@@ -211,6 +212,30 @@ def test_a_lateral_jam_yields_along_the_push_instead_of_searching_on():
     off.phase, off.contact_z = "search", 0.0
     obs["wrench"][:3] = [-15.0, 20.0, 30.0]
     assert np.hypot(*off.select_action(obs).move_mm[:2]) < 0.2 and off.n_yields == 0
+
+
+def test_an_insert_does_not_keep_a_wall_loaded():
+    # in the hole a lateral force is a wall pushing back on the XY target: yield from 5 N
+    strat = StraightDescent()
+    strat.phase, strat.insert_z, strat.cmd_z = "insert", -0.4, -0.4
+    obs = {"pose": np.array([0, 0, -1.0, 0, 0, 0.0]), "wrench": np.array([12.0, -9.0, 20.0, 0, 0, 0]),
+           "history": None, "channel_names": (), "time": 0.0}  # fmt: skip
+    a = strat.select_action(obs)
+    # 15 N: along the push by (15 - 2.5) N * 0.05 mm/N = 0.625 mm, capped at 0.5 mm
+    np.testing.assert_allclose(a.move_mm[:2], [0.4, -0.3], atol=1e-12)
+    assert a.phase == "insert" and a.move_mm[2] < 0 and strat.n_yields == 1
+    obs["wrench"][:2] = [3.0, -4.0]  # 5 N: at the threshold, left alone
+    assert np.all(strat.select_action(obs).move_mm[:2] == 0) and strat.n_yields == 1
+    # the same 15 N in the search is sliding friction (under max_lateral_force_n): no yield
+    strat.phase, strat.contact_z = "search", 0.0
+    obs["wrench"][:3] = [12.0, -9.0, 30.0]
+    obs["pose"][2] = 0.0
+    assert strat.select_action(obs).phase == "search" and strat.n_yields == 1
+    # None leaves the insert to max_lateral_force_n (20 N)
+    off = StraightDescent(insert_lateral_force_n=None)
+    off.phase, off.insert_z, off.cmd_z = "insert", -0.4, -0.4
+    obs["pose"][2], obs["wrench"][:3] = -1.0, [12.0, -9.0, 20.0]
+    assert np.all(off.select_action(obs).move_mm[:2] == 0) and off.n_yields == 0
 
 
 def test_an_insert_that_stalls_on_the_floor_unloads_and_ends_blocked():

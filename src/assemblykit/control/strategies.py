@@ -205,6 +205,18 @@ class ForceSearch:
         spring, not ``Fz``, took ``|F|`` to 38-40 N in ``assemblykit faults`` trials without
         any fault (``Fz`` was 23 N). None turns it off.
     max_yield_mm : float, default 0.5
+    insert_lateral_force_n : float or None, default 5
+        Insert compliance (our addition): in the insert, where the peg is in the hole and
+        any lateral force is a wall pushing back on the arm's XY target, the lateral yield
+        starts at this force instead of ``max_lateral_force_n`` (the same move: along the
+        push by ``(|Fxy| - insert_lateral_force_n / 2) * arm_compliance_mm_per_n``, at most
+        ``max_yield_mm``), so the insert does not keep a wall loaded. A peg that dropped in
+        off centre slid down a wall at 15-17 N and was held on the floor at 30 N with that
+        lateral spring still loaded; the wall contact letting go moved the load within one
+        2 ms sample and the true ``Fz`` jumped 30.6 -> 40.6 N, ``|F|`` 35 -> 42 N, a limit
+        violation (``assemblykit faults --strategy search-and-hop``, calibration-drift 1,
+        trial 30: the believed depth 1 mm short, so the floor read as 2 mm deep). None
+        leaves the insert to ``max_lateral_force_n``.
     stall_cycles : int or None, default 10
         Insert stall (our addition): this many insert cycles at ``Fz >= search_force_n``
         without 0.05 mm more depth end the trial as ``blocked`` (after unloading); None
@@ -249,6 +261,7 @@ class ForceSearch:
         arm_compliance_mm_per_n: float = 0.05,
         max_lateral_force_n: float | None = 20.0,
         max_yield_mm: float = 0.5,
+        insert_lateral_force_n: float | None = 5.0,
         stall_cycles: int | None = 10,
     ):
         _positive(
@@ -298,7 +311,12 @@ class ForceSearch:
             )
         if max_lateral_force_n is not None:
             _positive(type(self).__name__, max_lateral_force_n=max_lateral_force_n)
+        if insert_lateral_force_n is not None:
+            _positive(type(self).__name__, insert_lateral_force_n=insert_lateral_force_n)
         _positive(type(self).__name__, max_yield_mm=max_yield_mm)
+        self.insert_lateral_force_n = (
+            None if insert_lateral_force_n is None else float(insert_lateral_force_n)
+        )
         self.max_lateral_force_n = (
             None if max_lateral_force_n is None else float(max_lateral_force_n)
         )
@@ -342,7 +360,7 @@ class ForceSearch:
         action = self._action(obs)
         if action.done:
             return action
-        give = self._lateral_yield(obs)
+        give = self._lateral_yield(obs, action.phase)
         if float(np.linalg.norm(np.asarray(obs["wrench"][:3], dtype=float))) > self.backoff_force_n:
             xy = give if give is not None else np.zeros(2)
             action.move_mm = np.array([xy[0], xy[1], self.max_dz_mm])
@@ -367,16 +385,22 @@ class ForceSearch:
             self.cmd_z += float(action.move_mm[2])
         return action
 
-    def _lateral_yield(self, obs: dict[str, Any]) -> np.ndarray | None:
-        """The XY move of a lateral yield (``max_lateral_force_n``), or None."""
-        if self.max_lateral_force_n is None:
+    def _lateral_yield(self, obs: dict[str, Any], phase: str = "") -> np.ndarray | None:
+        """The XY move of a lateral yield (``max_lateral_force_n``, in the insert
+        ``insert_lateral_force_n``), or None."""
+        limits = [self.max_lateral_force_n]
+        if phase == "insert":
+            limits.append(self.insert_lateral_force_n)
+        limits = [v for v in limits if v is not None]
+        if not limits:
             return None
+        limit = min(limits)
         fxy = np.asarray(obs["wrench"][:2], dtype=float)
         n = float(np.hypot(fxy[0], fxy[1]))
-        if not n > self.max_lateral_force_n:  # NaN: the safety layer's
+        if not n > limit:  # NaN: the safety layer's
             return None
         self.n_yields += 1
-        give = min(self.max_yield_mm, (n - 0.5 * self.max_lateral_force_n) * self.arm_compliance_mm_per_n)
+        give = min(self.max_yield_mm, (n - 0.5 * limit) * self.arm_compliance_mm_per_n)
         return fxy / n * give
 
     def _gate(self, obs: dict[str, Any], move: np.ndarray) -> None:
