@@ -217,6 +217,16 @@ class ForceSearch:
         violation (``assemblykit faults --strategy search-and-hop``, calibration-drift 1,
         trial 30: the believed depth 1 mm short, so the floor read as 2 mm deep). None
         leaves the insert to ``max_lateral_force_n``.
+
+    A yield waits for the yields before it: what of the XY motion commanded along the push
+    is not yet executed counts against ``max_yield_mm`` (the executed target read from the
+    measured pose as the following-error gate reads z: ``xy - Fxy *
+    arm_compliance_mm_per_n``; the strategy's own integral of its XY commands is
+    ``cmd_xy``), and a cycle with nothing left to give holds still instead of searching on.
+    Without it, 100 ms of actuator lag (five 20 ms cycles) turned the insert's 5 N yield into
+    an oscillation: five 0.5 mm yields in flight drove the peg across the hole into the
+    opposite wall (``Fx`` -12 -> +37 -> -30 N) and the spiral's success under lag 1 fell
+    0.74 -> 0.42, every lost trial a force stop (``assemblykit faults --strategy spiral``).
     stall_cycles : int or None, default 10
         Insert stall (our addition): this many insert cycles at ``Fz >= search_force_n``
         without 0.05 mm more depth end the trial as ``blocked`` (after unloading); None
@@ -344,6 +354,8 @@ class ForceSearch:
         self.insert_best_z: float | None = None  # deepest z of the current insert
         self.n_stalled = 0  # insert cycles at the search force without new depth
         self.cmd_z: float | None = None  # the strategy's own integral of its z commands
+        self.cmd_xy: np.ndarray | None = None  # ... and of its XY commands
+        self.n_yields_held = 0  # yield cycles that waited for an earlier yield in flight
         self._reset_search()
 
     def _reset_search(self) -> None:
@@ -357,6 +369,8 @@ class ForceSearch:
         """The move for this cycle from the observation (see the module docstring)."""
         if self.cmd_z is None:
             self.cmd_z = float(obs["pose"][2])
+        if self.cmd_xy is None:
+            self.cmd_xy = np.array(obs["pose"][:2], dtype=float)
         action = self._action(obs)
         if action.done:
             return action
@@ -366,6 +380,7 @@ class ForceSearch:
             action.move_mm = np.array([xy[0], xy[1], self.max_dz_mm])
             self.n_backoffs += 1
             self.cmd_z += self.max_dz_mm
+            self._add_xy(xy)
             return action
         if give is not None:
             action.move_mm = np.array([give[0], give[1], float(action.move_mm[2])])
@@ -383,7 +398,13 @@ class ForceSearch:
         self._gate(obs, action.move_mm)
         if math.isfinite(float(action.move_mm[2])):
             self.cmd_z += float(action.move_mm[2])
+        self._add_xy(action.move_mm[:2])
         return action
+
+    def _add_xy(self, xy: Any) -> None:
+        xy = np.asarray(xy, dtype=float)
+        if self.cmd_xy is not None and np.all(np.isfinite(xy)):
+            self.cmd_xy = self.cmd_xy + xy
 
     def _lateral_yield(self, obs: dict[str, Any], phase: str = "") -> np.ndarray | None:
         """The XY move of a lateral yield (``max_lateral_force_n``, in the insert
@@ -400,8 +421,17 @@ class ForceSearch:
         if not n > limit:  # NaN: the safety layer's
             return None
         self.n_yields += 1
+        u = fxy / n
         give = min(self.max_yield_mm, (n - 0.5 * limit) * self.arm_compliance_mm_per_n)
-        return fxy / n * give
+        if self.cmd_xy is not None:  # what earlier yields have not executed yet counts
+            reached = np.asarray(obs["pose"][:2], dtype=float) - fxy * self.arm_compliance_mm_per_n
+            in_flight = float(np.dot(self.cmd_xy - reached, u))
+            if math.isfinite(in_flight):
+                left = max(0.0, self.max_yield_mm - in_flight)
+                if left < give:
+                    give = left
+                    self.n_yields_held += 1
+        return u * give
 
     def _gate(self, obs: dict[str, Any], move: np.ndarray) -> None:
         """The following-error gate (``max_following_mm``) on ``move`` (in place)."""
