@@ -211,13 +211,10 @@ def test_a_lateral_jam_yields_along_the_push_instead_of_searching_on():
     a = strat.select_action(obs)
     # the XY target yields along the push by (25 - 10) N * 0.05 mm/N = 0.75 mm, capped at 0.5
     np.testing.assert_allclose(a.move_mm[:2], [-0.3, 0.4], atol=1e-12)
-    assert strat.n_yields == 1 and strat.n_yields_held == 0
-    # the next cycle reads the same: that yield is still in flight (a late arm), so this
-    # one waits for it (holds still) instead of stacking another 0.5 mm on it
-    a = strat.select_action(obs)
-    assert np.all(a.move_mm[:2] == 0) and strat.n_yields_held == 1
-    obs["pose"][:2] += [-0.12, 0.16]  # 0.2 of the 0.5 mm executed: 0.2 mm more may go
-    np.testing.assert_allclose(strat.select_action(obs).move_mm[:2], [-0.12, 0.16], atol=1e-12)
+    assert strat.n_yields == 1
+    # on the plate the next yield does not wait for it (nothing to overshoot into)
+    np.testing.assert_allclose(strat.select_action(obs).move_mm[:2], [-0.3, 0.4], atol=1e-12)
+    assert strat.n_yields_held == 0
     obs["wrench"][:3] = [-18.0, 24.0, 30.0]  # |F| 43.3 N > backoff: lift and yield together
     _executed(strat, obs)
     a = strat.select_action(obs)
@@ -239,14 +236,21 @@ def test_an_insert_does_not_keep_a_wall_loaded():
     # 15 N: along the push by (15 - 2.5) N * 0.05 mm/N = 0.625 mm, capped at 0.5 mm
     np.testing.assert_allclose(a.move_mm[:2], [0.4, -0.3], atol=1e-12)
     assert a.phase == "insert" and a.move_mm[2] < 0 and strat.n_yields == 1
+    # the next cycle reads the same: that yield is still in flight (a late arm), so this
+    # one waits for it (holds still) instead of stacking another 0.5 mm across the hole
+    a = strat.select_action(obs)
+    assert np.all(a.move_mm[:2] == 0) and strat.n_yields_held == 1 and strat.n_yields == 2
+    obs["pose"][:2] += [0.16, -0.12]  # 0.2 of the 0.5 mm executed: 0.2 mm more may go
+    np.testing.assert_allclose(strat.select_action(obs).move_mm[:2], [0.16, -0.12], atol=1e-12)
+    assert strat.n_yields_held == 2
     obs["wrench"][:2] = [3.0, -4.0]  # 5 N: at the threshold, left alone
     _executed(strat, obs)
-    assert np.all(strat.select_action(obs).move_mm[:2] == 0) and strat.n_yields == 1
+    assert np.all(strat.select_action(obs).move_mm[:2] == 0) and strat.n_yields == 3
     # the same 15 N in the search is sliding friction (under max_lateral_force_n): no yield
     strat.phase, strat.contact_z = "search", 0.0
     obs["wrench"][:3] = [12.0, -9.0, 30.0]
     obs["pose"][2] = 0.0
-    assert strat.select_action(obs).phase == "search" and strat.n_yields == 1
+    assert strat.select_action(obs).phase == "search" and strat.n_yields == 3
     # None leaves the insert to max_lateral_force_n (20 N)
     off = StraightDescent(insert_lateral_force_n=None)
     off.phase, off.insert_z, off.cmd_z = "insert", -0.4, -0.4

@@ -218,15 +218,18 @@ class ForceSearch:
         trial 30: the believed depth 1 mm short, so the floor read as 2 mm deep). None
         leaves the insert to ``max_lateral_force_n``.
 
-    A yield waits for the yields before it: what of the XY motion commanded along the push
-    is not yet executed counts against ``max_yield_mm`` (the executed target read from the
-    measured pose as the following-error gate reads z: ``xy - Fxy *
+    In the insert a yield waits for the yields before it: what of the XY motion commanded
+    along the push is not yet executed counts against ``max_yield_mm`` (the executed target
+    read from the measured pose as the following-error gate reads z: ``xy - Fxy *
     arm_compliance_mm_per_n``; the strategy's own integral of its XY commands is
-    ``cmd_xy``), and a cycle with nothing left to give holds still instead of searching on.
-    Without it, 100 ms of actuator lag (five 20 ms cycles) turned the insert's 5 N yield into
-    an oscillation: five 0.5 mm yields in flight drove the peg across the hole into the
-    opposite wall (``Fx`` -12 -> +37 -> -30 N) and the spiral's success under lag 1 fell
-    0.74 -> 0.42, every lost trial a force stop (``assemblykit faults --strategy spiral``).
+    ``cmd_xy``), and a cycle with nothing left to give holds still. Without it, 100 ms of
+    actuator lag (five 20 ms cycles) turned the insert's 5 N yield into an oscillation: five
+    0.5 mm yields in flight drove the peg across the 0.2 mm clearance into the opposite wall
+    (``Fx`` -12 -> +37 -> -30 N) and the spiral's success under lag 1 fell 0.74 -> 0.42,
+    every lost trial a force stop (``assemblykit faults --strategy spiral``). The search's
+    yields (on the plate, away from an edge, nothing to overshoot into) are not gated: gated,
+    one 0.5 mm yield per lag left the spiral driving back into the edge at 15-19 N beside
+    the 30 N press, and lag 0.5 lost 15 of 90 successes to force stops.
     stall_cycles : int or None, default 10
         Insert stall (our addition): this many insert cycles at ``Fz >= search_force_n``
         without 0.05 mm more depth end the trial as ``blocked`` (after unloading); None
@@ -423,7 +426,7 @@ class ForceSearch:
         self.n_yields += 1
         u = fxy / n
         give = min(self.max_yield_mm, (n - 0.5 * limit) * self.arm_compliance_mm_per_n)
-        if self.cmd_xy is not None:  # what earlier yields have not executed yet counts
+        if phase == "insert" and self.cmd_xy is not None:  # earlier yields still in flight count
             reached = np.asarray(obs["pose"][:2], dtype=float) - fxy * self.arm_compliance_mm_per_n
             in_flight = float(np.dot(self.cmd_xy - reached, u))
             if math.isfinite(in_flight):
