@@ -422,10 +422,9 @@ class Journal:
             self.complete = True
 
 
-#: Files of a model directory that no loader reads (reports and figures of its run).
-#: a run's reports, figures, tables and configuration records: no model loader reads them
-#: (a tune run directory's ``config.toml`` holds its output root, ``trials.csv`` each trial's
-#: wall seconds)
+#: Files of a model directory that no loader reads: its run's reports, figures, tables and
+#: configuration records (a tune run directory's ``config.toml`` holds its output root,
+#: ``trials.csv`` each trial's wall seconds).
 _REPORT_SUFFIXES = frozenset(
     {".md", ".html", ".png", ".gif", ".jpg", ".svg", ".log", ".jsonl", ".csv", ".toml"}
 )
