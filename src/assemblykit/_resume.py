@@ -447,7 +447,7 @@ def _timeless(doc: Any) -> Any:
     return doc
 
 
-def content_digest(path: str | Path | None) -> str | None:
+def content_digest(path: str | Path | None, *, data: bool = False) -> str | None:
     """SHA-256 of a file's bytes, or of a directory's model files; None for None, "" or a
     path that does not exist. Runs that load a model by its path put this in their journal
     key, so a model retrained into the same directory with other weights starts a new run
@@ -458,7 +458,8 @@ def content_digest(path: str | Path | None) -> str | None:
     ``.svg``, ``.log``, ``.jsonl``, ``.csv``, ``.toml``); a JSON file counts without its
     timings and its own path (keys ``dur``, ``seconds``, ``*_seconds``, ``run_dir``), so a
     retraining (or a ``tune`` into another folder) that gives the same weights and settings
-    in another wall time gives the same digest.
+    in another wall time gives the same digest. ``data=True`` (a data folder such as
+    teaching CSVs, where every file is data): every file's bytes count, records included.
     """
     if path is None or str(path) == "":
         return None
@@ -470,10 +471,10 @@ def content_digest(path: str | Path | None) -> str | None:
         return None
     h = hashlib.sha256()
     for f in sorted(p for p in root.rglob("*") if p.is_file()):
-        if f.suffix.lower() in _REPORT_SUFFIXES:
+        if not data and f.suffix.lower() in _REPORT_SUFFIXES:
             continue
         h.update(f.relative_to(root).as_posix().encode() + b"\0")
-        if f.suffix.lower() == ".json":
+        if not data and f.suffix.lower() == ".json":
             try:
                 doc = json.loads(f.read_text(encoding="utf-8"))
             except (OSError, UnicodeDecodeError, ValueError):

@@ -320,25 +320,9 @@ def run_key(cfg: Config, drop: tuple[str, ...] = ("out", "figures")) -> str:
 
     d = {k: v for k, v in cfg.to_dict().items() if k not in drop}
     path = Path(str(getattr(cfg, "dataset", "")))
-    if path.is_file():
-        d["dataset_sha256"] = content_digest(path)
-    elif path.is_dir() and str(path) not in ("", "."):
-        d["dataset_sha256"] = _folder_digest(path)
+    if path.is_file() or (path.is_dir() and str(path) not in ("", ".")):
+        d["dataset_sha256"] = content_digest(path, data=True)
     return config_key(d)
-
-
-def _folder_digest(root: Path) -> str:
-    """SHA-256 over every file under ``root`` (relative name and bytes, in name order): a
-    data folder's digest, where every file is data (unlike a model directory's
-    :func:`~assemblykit._resume.content_digest`, which leaves the run's records out)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for f in sorted(p for p in root.rglob("*") if p.is_file()):
-        h.update(f.relative_to(root).as_posix().encode() + b"\0")
-        with open(f, "rb") as fh:
-            h.update(hashlib.file_digest(fh, "sha256").digest())
-    return h.hexdigest()
 
 
 def open_run(
