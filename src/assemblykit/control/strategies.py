@@ -552,6 +552,13 @@ class SpiralSearch(ForceSearch):
 class SearchAndInsert(ForceSearch):
     """Learned search-and-insert (seed 001 §3.2, §4.4) driven by a :class:`Predictor`.
 
+    The predictor is asked every search cycle while the pressed peg slides. A model trained
+    on static 30 N holds (seed 001's collection, ``simulate peg``) reads those windows badly:
+    on the twin the median prediction error while sliding was 14-21 mm from ±20 mm starts
+    against 4-6 mm at rest, and the level-0 success of ``assemblykit faults`` was 0.20 against
+    0.70 for :class:`SearchAndHop` with the same model (benchmarks/faults/README.md). Use
+    this strategy with a model trained on windows recorded while sliding, or SearchAndHop.
+
     Parameters
     ----------
     predictor : Predictor
