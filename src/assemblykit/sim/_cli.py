@@ -180,6 +180,39 @@ def peg(
     typer.echo(f"peg: traces {traces_path(out)}; figure {fig}")
 
 
+@app.command("peg-slide")
+def peg_slide(
+    out: Path = typer.Option(..., "--out", help="HDF5 dataset of sliding windows."),
+    quick: bool = typer.Option(False, "--quick", help="Small run: 12 trials of at most 4 s."),
+    workers: str = typer.Option(AUTO, "--workers", help=WORKERS_HELP),
+    ray_address: str | None = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of every random draw (default 0)."),
+    config: Path | None = typer.Option(None, "--config", help="TOML file with SlideConfig fields."),
+    progress: bool = typer.Option(True, "--progress/--no-progress"),
+) -> None:
+    """Peg windows recorded while search-and-insert slides the pressed peg (our addition to
+    seed 001: the model is asked while sliding, the paper's collection holds still)."""
+    import numpy as np
+
+    from assemblykit.control.slide import SlideConfig, simulate_peg_slide
+
+    cfg = _resolve_config(SlideConfig, quick, config, seed)
+    workers = _workers(workers)
+    typer.echo(
+        f"peg-slide: {cfg.trials} slides from starts within +-{cfg.error_mm:g} mm, "
+        f"{_where(workers, ray_address)} -> {out}"
+    )
+    ds = simulate_peg_slide(
+        cfg, out, workers=workers, ray_address=ray_address, progress=progress
+    )
+    cfg_path = _write_config(cfg.to_dict(), out)
+    err = np.hypot(ds.targets[:, 0], ds.targets[:, 1]) if len(ds) else np.zeros(0)
+    typer.echo(
+        f"peg-slide: {len(ds)} windows {tuple(ds.X.shape[1:])} from {cfg.trials} slides; "
+        f"|error| median {np.median(err) if len(err) else float('nan'):.2f} mm; config {cfg_path}"
+    )
+
+
 @app.command("mpcc")
 def mpcc(
     out: Path = typer.Option(

@@ -12,7 +12,7 @@ from assemblykit._cli_help import RAY_ADDRESS_HELP, WORKERS_HELP, resume_help
 
 
 def tune(
-    dataset: str = typer.Option(..., "--dataset", help="Peg dataset (.h5 from `simulate peg`)."),
+    dataset: str = typer.Option(..., "--dataset", help="Peg dataset (.h5 from `simulate peg` or `simulate peg-slide`)."),
     model: str = typer.Option(
         "dnn-regression", "--model", help="dnn-regression | dnn-classifier | cnn1d."
     ),
@@ -23,6 +23,10 @@ def tune(
         "all", "--inputs", help="all | tcp_ft | joint_torques | groups joined by '+'."
     ),
     window: int = typer.Option(10, "--window", help="Samples per input window (10 = 20 ms)."),
+    per_episode: int = typer.Option(
+        10, "--per-episode",
+        help="Windows cut from each sample (1 for `simulate peg-slide`, whose samples are windows).",
+    ),  # fmt: skip
     seed: int = typer.Option(0, "--seed"),
     device: str = typer.Option("auto", "--device", help="auto | cpu | cuda."),
     workers: str = typer.Option("auto", "--workers", help=WORKERS_HELP),
@@ -55,7 +59,8 @@ def tune(
     try:
         cfg = TuneConfig(
             dataset=dataset, model=model, trials=trials, epochs=epochs, sampler=sampler,
-            inputs=inputs, window=window, seed=seed, device=device, out=out,
+            inputs=inputs, window=window, per_episode=per_episode, seed=seed, device=device,
+            out=out,
         )  # fmt: skip
         if resume is not None and not Path(resume).is_dir():
             raise ConfigError(f"--resume {resume}: no such run directory")
