@@ -88,3 +88,13 @@ def test_slide_config_round_trips_and_refuses_unknown_fields():
         SlideConfig.from_dict({"trails": 3})
     with pytest.raises(ConfigError, match="type"):
         SlideConfig.from_dict({"type": "peg"})
+
+
+def test_peg_windows_take_each_slide_window_once():
+    from assemblykit.tasks.peg import peg_windows
+
+    ds = _episode([8.0, -6.0])
+    w = peg_windows(ds, inputs="tcp_ft", window=10, per_episode=10)
+    assert len(w) == len(ds)  # the samples are the windows: no copies
+    np.testing.assert_array_equal(w.X, ds.X[:, 14:20])
+    np.testing.assert_array_equal(w.targets, ds.targets)

@@ -61,7 +61,9 @@ def peg_windows(
     window : int, default 10
         Samples per window (10 = 20 ms at 500 Hz, one control cycle).
     per_episode : int, default 10
-        Windows per episode.
+        Windows per episode. A dataset whose samples are already ``window`` long (``simulate
+        peg-slide``: one window per search cycle) has one window per sample, and each is
+        taken once: ``per_episode`` copies of it would add nothing.
     random_state : int, default 0
 
     Returns
@@ -75,6 +77,8 @@ def peg_windows(
         raise DataError(f"window must be in [1, {ds.length}] (the hold length), got {window}")
     names = input_channels(inputs)
     ci = channel_index(ds.channel_names, names, "the peg dataset")
+    if ds.length == window:
+        per_episode = 1
     rng = np.random.default_rng(random_state)
     starts = rng.integers(0, ds.length - window + 1, size=(len(ds), per_episode))
     idx = np.repeat(np.arange(len(ds)), per_episode)

@@ -246,10 +246,10 @@ def run_tune(
         best = (min if direction == "minimize" else max)(rows, key=lambda r: r["value"])
         spec = best["spec"]
         # refit the best configuration on train + validation, score on test, keep it
-        ntr = len(parts[0].X) // cfg.per_episode
         from assemblykit.tasks.peg import split_positions
 
         tr, va, te = split_positions(ds, random_state=cfg.seed)
+        ntr = len(tr)
         pred = train_predictor(
             ds, spec, run, inputs=cfg.inputs, window=cfg.window, per_episode=cfg.per_episode,
             train_idx=np.concatenate([tr, va]), seed=cfg.seed, device=cfg.device,
