@@ -557,7 +557,8 @@ class SearchAndInsert(ForceSearch):
     on the twin the median prediction error while sliding was 14-21 mm from ±20 mm starts
     against 4-6 mm at rest, and the level-0 success of ``assemblykit faults`` was 0.20 against
     0.70 for :class:`SearchAndHop` with the same model (benchmarks/faults/README.md). Use
-    this strategy with a model trained on windows recorded while sliding, or SearchAndHop.
+    this strategy with a model trained on windows recorded while sliding
+    (:mod:`assemblykit.control.slide`, ``assemblykit simulate peg-slide``), or SearchAndHop.
 
     Parameters
     ----------
