@@ -258,6 +258,28 @@ def test_an_insert_does_not_keep_a_wall_loaded():
     assert np.all(off.select_action(obs).move_mm[:2] == 0) and off.n_yields == 0
 
 
+def test_a_search_in_the_holes_mouth_yields_to_the_chamfer_as_the_insert_does():
+    # below the surface by more than drop_depth_mm while Fz still holds (no drop yet): the
+    # peg sits on the hole's chamfer, and the chamfer's push points to the hole centre
+    strat = SpiralSearch()
+    strat.phase, strat.contact_z, strat.cmd_z = "search", 0.0, -0.75
+    obs = {"pose": np.array([-0.55, 0.0, -0.75, 0, 0, 0]), "wrench": np.array([12.0, 0.0, 27.0, 0, 0, 0]),
+           "history": None, "channel_names": (), "time": 0.0}  # fmt: skip
+    _executed(strat, obs)
+    a = strat.select_action(obs)
+    # 12 N (under the plate's 20 N yield): along the push by (12 - 2.5) * 0.05 = 0.475 mm
+    np.testing.assert_allclose(a.move_mm[:2], [0.475, 0.0], atol=1e-12)
+    assert a.phase == "search" and strat.n_yields == 1
+    a = strat.select_action(obs)  # that yield is still in flight: only 0.025 mm more may go
+    np.testing.assert_allclose(a.move_mm[:2], [0.025, 0.0], atol=1e-12)
+    assert strat.n_yields_held == 1
+    # on the plate (within drop_depth_mm of the contact height) the same 12 N is friction
+    obs["pose"][2] = -0.2
+    _executed(strat, obs)
+    a = strat.select_action(obs)
+    assert strat.n_yields == 2 and np.hypot(*a.move_mm[:2]) > 0  # the spiral goes on
+
+
 def test_an_insert_that_stalls_on_the_floor_unloads_and_ends_blocked():
     # the floor 2 mm down lies above the 2.5 mm target: what a misjudged depth looks like
     robot = FakeRobot(start_mm=(0.0, 0.0, 1.0), hole_depth_mm=2.0)

@@ -216,9 +216,15 @@ class ForceSearch:
         2 ms sample and the true ``Fz`` jumped 30.6 -> 40.6 N, ``|F|`` 35 -> 42 N, a limit
         violation (``assemblykit faults --strategy search-and-hop``, calibration-drift 1,
         trial 30: the believed depth 1 mm short, so the floor read as 2 mm deep). None
-        leaves the insert to ``max_lateral_force_n``.
+        leaves the insert to ``max_lateral_force_n``. A search cycle in the hole's mouth
+        (more than ``drop_depth_mm`` below the contact height while ``Fz`` has not yet
+        dropped: the peg on the hole's chamfer, whose push points to the hole) yields the
+        same way. Before, the search held the peg there at Fz 22-28 N with the chamfer
+        pushing back at 20-21 N, just under the search's 20 N yield, until one 2 ms load
+        shift took the true ``|F|`` 35.5 -> 43.3 N (``assemblykit faults --strategy
+        search-and-insert``, slide-trained model, actuator lag 1, trial 70).
 
-    In the insert a yield waits for the yields before it: what of the XY motion commanded
+    In the insert (and in the mouth) a yield waits for the yields before it: what of the XY motion commanded
     along the push is not yet executed counts against ``max_yield_mm`` (the executed target
     read from the measured pose as the following-error gate reads z: ``xy - Fxy *
     arm_compliance_mm_per_n``; the strategy's own integral of its XY commands is
@@ -377,7 +383,14 @@ class ForceSearch:
         action = self._action(obs)
         if action.done:
             return action
-        give = self._lateral_yield(obs, action.phase)
+        phase = action.phase
+        if (
+            phase == "search"
+            and self.contact_z is not None
+            and float(obs["pose"][2]) < self.contact_z - self.drop_depth_mm
+        ):
+            phase = "insert"  # in the hole's mouth (on its chamfer): yield as the insert does
+        give = self._lateral_yield(obs, phase)
         if float(np.linalg.norm(np.asarray(obs["wrench"][:3], dtype=float))) > self.backoff_force_n:
             xy = give if give is not None else np.zeros(2)
             action.move_mm = np.array([xy[0], xy[1], self.max_dz_mm])
