@@ -163,9 +163,7 @@ def slide_episode(params: dict[str, Any]) -> Any:
     from assemblykit.control._loop import run_strategy
     from assemblykit.control.safety import SafetyLimits
     from assemblykit.control.twin_robot import PegTwinRobot
-    from assemblykit.data import Dataset
     from assemblykit.registry import STRATEGIES
-    from assemblykit.sim.peg import AREA_NAMES, EQ1_CHANNELS, EQ1_UNITS, error_area
 
     cfg = SlideConfig.from_dict(params["config"])
     pcfg = cfg.peg_config()
@@ -182,9 +180,18 @@ def slide_episode(params: dict[str, Any]) -> Any:
         twin, strategy, limits=SafetyLimits(max_force_n=cfg.max_force_n),
         time_limit_s=cfg.time_limit_s,
     )  # fmt: skip
-    k = len(oracle.windows)
-    X = np.stack(oracle.windows) if k else np.zeros((0, len(EQ1_CHANNELS), cfg.window), np.float32)
-    err = np.asarray(oracle.errors, dtype=np.float32).reshape(k, 2)
+    return _windows(cfg, oracle.windows, oracle.errors, params["trial"])
+
+
+def _windows(cfg: SlideConfig, windows: list, errors: list, trial: int) -> Any:
+    """The collection's Dataset of ``windows`` (each (20, window)) and their true errors."""
+    from assemblykit.data import Dataset
+    from assemblykit.sim.peg import AREA_NAMES, EQ1_CHANNELS, EQ1_UNITS, error_area
+
+    pcfg = cfg.peg_config()
+    k = len(windows)
+    X = np.stack(windows) if k else np.zeros((0, len(EQ1_CHANNELS), cfg.window), np.float32)
+    err = np.asarray(errors, dtype=np.float32).reshape(k, 2)
     return Dataset(
         X=X.astype(np.float32),
         y=error_area(err, pcfg.center_radius_mm).astype(np.int64) if k else np.zeros(0, np.int64),
@@ -192,7 +199,7 @@ def slide_episode(params: dict[str, Any]) -> Any:
         targets=err,
         target_names=("error_x", "error_y"),
         target_units=("mm", "mm"),
-        groups=np.full(k, params["trial"], np.int64),
+        groups=np.full(k, trial, np.int64),
         channel_names=EQ1_CHANNELS,
         channel_units=EQ1_UNITS,
         sample_rate=pcfg.record_hz,
@@ -228,7 +235,6 @@ def simulate_peg_slide(
     resumable after an interruption, the same bytes for any ``workers``.
     """
     from assemblykit.data import Dataset, load_dataset
-    from assemblykit.sim.peg import AREA_NAMES, EQ1_CHANNELS, EQ1_UNITS
     from assemblykit.sim.record import run_episodes
 
     cfg = config if config is not None else SlideConfig()
@@ -244,19 +250,7 @@ def simulate_peg_slide(
          "start_mm": starts[i].tolist()}
         for i in range(cfg.trials)
     ]  # fmt: skip
-    template = Dataset(
-        X=np.zeros((0, len(EQ1_CHANNELS), cfg.window), np.float32),
-        y=np.zeros(0, np.int64),
-        class_names=AREA_NAMES,
-        targets=np.zeros((0, 2), np.float32),
-        target_names=("error_x", "error_y"),
-        target_units=("mm", "mm"),
-        groups=np.zeros(0, np.int64),
-        channel_names=EQ1_CHANNELS,
-        channel_units=EQ1_UNITS,
-        sample_rate=cfg.peg_config().record_hz,
-        meta=_meta(cfg),
-    )
+    template = _windows(cfg, [], [], 0)  # the file header: no sample yet
     results = run_episodes(
         slide_episode, params, out=out, template=template if out is not None else None,
         keys=[f"slide{i:06d}" for i in range(cfg.trials)], workers=workers,
