@@ -84,6 +84,7 @@ class SlideConfig(Config):
     scene: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        from assemblykit.control.strategies import _positive
         from assemblykit.sim.peg import PegConfig
 
         for name in ("trials", "window", "turn_cycles", "seed"):
@@ -91,16 +92,10 @@ class SlideConfig(Config):
             low = 0 if name == "seed" else 1
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ConfigError(f"SlideConfig.{name} must be an int >= {low}, got {v!r}")
-        for name in ("error_mm", "time_limit_s", "contact_force_n", "max_force_n"):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or v <= 0
-            ):
-                raise ConfigError(f"SlideConfig.{name} must be a finite number > 0, got {v!r}")
-            setattr(self, name, float(v))
+        names = ("error_mm", "time_limit_s", "contact_force_n", "max_force_n")
+        _positive("SlideConfig", **{n: getattr(self, n) for n in names})
+        for name in names:
+            setattr(self, name, float(getattr(self, name)))
         v = self.max_turn_deg
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 180:
             raise ConfigError(f"SlideConfig.max_turn_deg must be in [0, 180], got {v!r}")

@@ -224,11 +224,11 @@ class ForceSearch:
         shift took the true ``|F|`` 35.5 -> 43.3 N (``assemblykit faults --strategy
         search-and-insert``, slide-trained model, actuator lag 1, trial 70).
 
-    In the insert (and in the mouth) a yield waits for the yields before it: what of the XY motion commanded
-    along the push is not yet executed counts against ``max_yield_mm`` (the executed target
-    read from the measured pose as the following-error gate reads z: ``xy - Fxy *
-    arm_compliance_mm_per_n``; the strategy's own integral of its XY commands is
-    ``cmd_xy``), and a cycle with nothing left to give holds still. Without it, 100 ms of
+    In the insert (and in the mouth) a yield waits for the yields before it: what of the XY
+    motion commanded along the push is not yet executed counts against ``max_yield_mm``
+    (the executed target read from the measured pose as the following-error gate reads z:
+    ``xy - Fxy * arm_compliance_mm_per_n``; the strategy's own integral of its XY commands
+    is ``cmd_xy``), and a cycle with nothing left to give holds still. Without it, 100 ms of
     actuator lag (five 20 ms cycles) turned the insert's 5 N yield into an oscillation: five
     0.5 mm yields in flight drove the peg across the 0.2 mm clearance into the opposite wall
     (``Fx`` -12 -> +37 -> -30 N) and the spiral's success under lag 1 fell 0.74 -> 0.42,
