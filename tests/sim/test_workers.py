@@ -182,3 +182,61 @@ def test_workers_end_when_their_parent_is_killed(tmp_path):
     while any(_alive(pid) for pid in pids):
         assert time.monotonic() - t0 < 10, "orphaned workers still running"
         time.sleep(0.05)
+
+
+_STOP_NOW_SCRIPT = """
+import os, sys, time
+from pathlib import Path
+from assemblykit._resume import Journal
+from assemblykit.sim.record import run_episodes
+
+def episode(p):
+    Path(p["dir"], f"{os.getpid()}.pid").touch()
+    time.sleep(120)
+    return p["seed"]
+
+if __name__ == "__main__":
+    journal = Journal(Path(sys.argv[1], "run"), key="k", total=4, what="episodes")
+    run_episodes(episode, [{"seed": s, "dir": sys.argv[1]} for s in range(4)], workers=2,
+                 progress=False, journal=journal)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
+def test_a_second_signal_stops_a_pool_run_at_once_and_ends_its_workers(tmp_path):
+    # The first SIGTERM lets the running episodes finish; the second must not wait for them
+    # (they sleep for two minutes here): the parent ends with 143 and takes its workers along.
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "stopnow.py"
+    script.write_text(_STOP_NOW_SCRIPT)
+    p = subprocess.Popen([sys.executable, str(script), str(tmp_path)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)  # fmt: skip
+    t0 = time.monotonic()
+    while len(list(tmp_path.glob("*.pid"))) < 2:
+        assert p.poll() is None, p.communicate()
+        assert time.monotonic() - t0 < 90, "the workers did not start"
+        time.sleep(0.05)
+    pids = [int(f.stem) for f in tmp_path.glob("*.pid")]
+    p.send_signal(signal.SIGTERM)
+    time.sleep(1.0)
+    assert p.poll() is None, "the first signal must wait for the running episodes"
+    p.send_signal(signal.SIGTERM)
+    try:
+        _, err = p.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        for pid in pids:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        pytest.fail("the parent did not stop within 30 s of the second signal")
+    assert p.returncode == 143, err.decode()
+    assert "interrupted (SIGTERM): 0 of 4 episodes done" in err.decode()
+    assert "Traceback" not in err.decode()
+    t0 = time.monotonic()
+    while any(_alive(pid) for pid in pids):
+        assert time.monotonic() - t0 < 10, "the workers outlived the stop"
+        time.sleep(0.05)

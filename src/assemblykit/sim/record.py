@@ -368,12 +368,21 @@ def _run_pool(fn, params, todo, workers, finished, advance, graceful: bool) -> N
                     for f in pending:
                         f.cancel()
                 advance()
-        if stop is not None:
-            raise stop
     except BaseException:
+        # A stop at once (the second signal) or an error: nothing more will be kept, so end
+        # the running workers too. They ignore SIGTERM (graceful), and without this the
+        # interpreter's exit would join the pool and wait for their units to finish.
+        procs = list((getattr(ex, "_processes", None) or {}).values())
         ex.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            if proc.is_alive():
+                proc.kill()
+        for proc in procs:
+            proc.join(timeout=10)
         raise
     ex.shutdown(wait=True)
+    if stop is not None:  # the running units finished and were kept
+        raise stop
 
 
 def connect_ray(address: str) -> Any:
