@@ -157,15 +157,15 @@ def _alive(pid: int) -> bool:
         return False
 
 
-@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
-def test_workers_end_when_their_parent_is_killed(tmp_path):
-    import signal
+def _start_two_workers(tmp_path, script_text):
+    """Run ``script_text`` (two pool workers, each touching ``PID.pid`` in ``tmp_path`` and
+    sleeping) in a child Python; return the process once both workers run, and their pids."""
     import subprocess
     import sys
     import time
 
-    script = tmp_path / "killme.py"
-    script.write_text(_KILL_SCRIPT)
+    script = tmp_path / "script.py"
+    script.write_text(script_text)
     p = subprocess.Popen([sys.executable, str(script), str(tmp_path)], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE)  # fmt: skip
     t0 = time.monotonic()
@@ -173,7 +173,15 @@ def test_workers_end_when_their_parent_is_killed(tmp_path):
         assert p.poll() is None, p.communicate()
         assert time.monotonic() - t0 < 90, "the workers did not start"
         time.sleep(0.05)
-    pids = [int(f.stem) for f in tmp_path.glob("*.pid")]
+    return p, [int(f.stem) for f in tmp_path.glob("*.pid")]
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
+def test_workers_end_when_their_parent_is_killed(tmp_path):
+    import signal
+    import time
+
+    p, pids = _start_two_workers(tmp_path, _KILL_SCRIPT)
     assert all(_alive(pid) for pid in pids)
     p.send_signal(signal.SIGKILL)
     # the orphaned workers held the parent's stdout/stderr: communicate returns once they end
@@ -208,19 +216,9 @@ def test_a_second_signal_stops_a_pool_run_at_once_and_ends_its_workers(tmp_path)
     # (they sleep for two minutes here): the parent ends with 143 and takes its workers along.
     import signal
     import subprocess
-    import sys
     import time
 
-    script = tmp_path / "stopnow.py"
-    script.write_text(_STOP_NOW_SCRIPT)
-    p = subprocess.Popen([sys.executable, str(script), str(tmp_path)], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE)  # fmt: skip
-    t0 = time.monotonic()
-    while len(list(tmp_path.glob("*.pid"))) < 2:
-        assert p.poll() is None, p.communicate()
-        assert time.monotonic() - t0 < 90, "the workers did not start"
-        time.sleep(0.05)
-    pids = [int(f.stem) for f in tmp_path.glob("*.pid")]
+    p, pids = _start_two_workers(tmp_path, _STOP_NOW_SCRIPT)
     p.send_signal(signal.SIGTERM)
     time.sleep(1.0)
     assert p.poll() is None, "the first signal must wait for the running episodes"
