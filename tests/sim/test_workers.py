@@ -133,66 +133,7 @@ def test_tune_with_one_and_two_workers_gives_identical_trials_and_best(
     assert drawn == [r["spec"] for r in one["trials"]]
 
 
-_KILL_SCRIPT = """
-import os, sys, time
-from pathlib import Path
-from assemblykit.sim.record import run_episodes
-
-def episode(p):
-    Path(p["dir"], f"{os.getpid()}.pid").touch()
-    time.sleep(60)
-    return p["seed"]
-
-if __name__ == "__main__":
-    run_episodes(episode, [{"seed": s, "dir": sys.argv[1]} for s in range(4)], workers=2,
-                 progress=False)
-"""
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has ended
-    except FileNotFoundError:
-        return False
-
-
-def _start_two_workers(tmp_path, script_text):
-    """Run ``script_text`` (two pool workers, each touching ``PID.pid`` in ``tmp_path`` and
-    sleeping) in a child Python; return the process once both workers run, and their pids."""
-    import subprocess
-    import sys
-    import time
-
-    script = tmp_path / "script.py"
-    script.write_text(script_text)
-    p = subprocess.Popen([sys.executable, str(script), str(tmp_path)], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE)  # fmt: skip
-    t0 = time.monotonic()
-    while len(list(tmp_path.glob("*.pid"))) < 2:
-        assert p.poll() is None, p.communicate()
-        assert time.monotonic() - t0 < 90, "the workers did not start"
-        time.sleep(0.05)
-    return p, [int(f.stem) for f in tmp_path.glob("*.pid")]
-
-
-@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
-def test_workers_end_when_their_parent_is_killed(tmp_path):
-    import signal
-    import time
-
-    p, pids = _start_two_workers(tmp_path, _KILL_SCRIPT)
-    assert all(_alive(pid) for pid in pids)
-    p.send_signal(signal.SIGKILL)
-    # the orphaned workers held the parent's stdout/stderr: communicate returns once they end
-    p.communicate(timeout=30)
-    t0 = time.monotonic()
-    while any(_alive(pid) for pid in pids):
-        assert time.monotonic() - t0 < 10, "orphaned workers still running"
-        time.sleep(0.05)
-
-
-_STOP_NOW_SCRIPT = """
+_POOL_SCRIPT = """
 import os, sys, time
 from pathlib import Path
 from assemblykit._resume import Journal
@@ -204,10 +145,61 @@ def episode(p):
     return p["seed"]
 
 if __name__ == "__main__":
-    journal = Journal(Path(sys.argv[1], "run"), key="k", total=4, what="episodes")
+    # argv[2] == "journal": a journalled run (its workers leave SIGINT/SIGTERM to the parent)
+    journal = (Journal(Path(sys.argv[1], "run"), key="k", total=4, what="episodes")
+               if sys.argv[2] == "journal" else None)
     run_episodes(episode, [{"seed": s, "dir": sys.argv[1]} for s in range(4)], workers=2,
                  progress=False, journal=journal)
 """
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return False
+
+
+def _start_two_workers(tmp_path, mode):
+    """Run ``_POOL_SCRIPT`` (``mode`` "plain" or "journal": two pool workers, each touching
+    ``PID.pid`` in ``tmp_path`` and sleeping) in a child Python; return the process once both
+    workers run, and their pids."""
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "script.py"
+    script.write_text(_POOL_SCRIPT)
+    p = subprocess.Popen([sys.executable, str(script), str(tmp_path), mode], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)  # fmt: skip
+    t0 = time.monotonic()
+    while len(list(tmp_path.glob("*.pid"))) < 2:
+        assert p.poll() is None, p.communicate()
+        assert time.monotonic() - t0 < 90, "the workers did not start"
+        time.sleep(0.05)
+    return p, [int(f.stem) for f in tmp_path.glob("*.pid")]
+
+
+def _wait_until_ended(pids, message, timeout=10.0):
+    import time
+
+    t0 = time.monotonic()
+    while any(_alive(pid) for pid in pids):
+        assert time.monotonic() - t0 < timeout, message
+        time.sleep(0.05)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
+def test_workers_end_when_their_parent_is_killed(tmp_path):
+    import signal
+
+    p, pids = _start_two_workers(tmp_path, "plain")
+    assert all(_alive(pid) for pid in pids)
+    p.send_signal(signal.SIGKILL)
+    # the orphaned workers held the parent's stdout/stderr: communicate returns once they end
+    p.communicate(timeout=30)
+    _wait_until_ended(pids, "orphaned workers still running")
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc")
@@ -218,7 +210,7 @@ def test_a_second_signal_stops_a_pool_run_at_once_and_ends_its_workers(tmp_path)
     import subprocess
     import time
 
-    p, pids = _start_two_workers(tmp_path, _STOP_NOW_SCRIPT)
+    p, pids = _start_two_workers(tmp_path, "journal")
     p.send_signal(signal.SIGTERM)
     time.sleep(1.0)
     assert p.poll() is None, "the first signal must wait for the running episodes"
@@ -234,7 +226,4 @@ def test_a_second_signal_stops_a_pool_run_at_once_and_ends_its_workers(tmp_path)
     assert p.returncode == 143, err.decode()
     assert "interrupted (SIGTERM): 0 of 4 episodes done" in err.decode()
     assert "Traceback" not in err.decode()
-    t0 = time.monotonic()
-    while any(_alive(pid) for pid in pids):
-        assert time.monotonic() - t0 < 10, "the workers outlived the stop"
-        time.sleep(0.05)
+    _wait_until_ended(pids, "the workers outlived the stop")
