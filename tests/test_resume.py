@@ -287,6 +287,63 @@ def test_regression_bench_interrupted_in_process_resumes_to_identical_metrics(
     assert "resuming" not in capsys.readouterr().err
 
 
+def test_bench_resumes_on_the_same_samples_in_other_bytes_and_rekeys_old_journals(
+    tmp_path, monkeypatch, capsys
+):
+    # another h5py writes the same samples to other bytes: an interrupted run resumes on
+    # them; a journal of the file-bytes key scheme (before session 15) is rekeyed and resumed
+    import h5py
+
+    from assemblykit._resume import read_journal_key
+    from assemblykit.tasks.bench import BenchConfig, run_bench, run_key
+
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(40, 1, 16)).astype(np.float32)
+    targets = np.stack([X[:, 0, :8].mean(1), X[:, 0, 8:].mean(1)], 1).astype(np.float32)
+    path = tmp_path / "reg.h5"
+    Dataset(X=X, targets=targets, target_names=("u", "v"), meta={"name": "reg"}).save(path)
+
+    def cfg(out):
+        return BenchConfig(dataset=str(path), models=["dnn-regression:hidden_units=8,max_epochs=2"],
+                           split="random", seeds=3, device="cpu", out=str(tmp_path / out),
+                           figures=False)  # fmt: skip
+
+    def interrupted(out):
+        monkeypatch.setenv("AK_TEST_STOP_AFTER", "1")
+        with pytest.raises(Interrupted):
+            run_bench(cfg(out), progress=False)
+        monkeypatch.delenv("AK_TEST_STOP_AFTER")
+        capsys.readouterr()
+        (run,) = list((tmp_path / out).glob("*/*"))
+        return run
+
+    ref = run_bench(cfg("ref"), progress=False)
+    run = interrupted("old")
+    journal = run / "journal.jsonl"
+    lines = journal.read_text().split("\n")
+    head = json.loads(lines[0])
+    assert head["key"] == run_key(cfg("old"))
+    head["key"] = run_key(cfg("old"), legacy=True)  # as written before session 15
+    journal.write_text("\n".join([json.dumps(head), *lines[1:]]))
+    doc = run_bench(cfg("old"), progress=False)
+    err = capsys.readouterr().err
+    assert "rekeyed" in err and "resuming" in err and doc["run_dir"] == str(run)
+    assert _numbers(doc) == _numbers(ref) and read_journal_key(run) == run_key(cfg("old"))
+
+    run = interrupted("reencoded")
+    copy = tmp_path / "copy.h5"
+    with h5py.File(path, "r") as a, h5py.File(copy, "w") as b:
+        for k, v in a.attrs.items():
+            b.attrs[k] = v
+        for name in a:
+            b.create_dataset(name, data=a[name][()])  # contiguous, uncompressed
+    assert copy.read_bytes() != path.read_bytes()
+    copy.replace(path)
+    doc = run_bench(cfg("reencoded"), progress=False)
+    assert "resuming" in capsys.readouterr().err and doc["run_dir"] == str(run)
+    assert _numbers(doc) == _numbers(ref)
+
+
 # ---- tune ----------------------------------------------------------------------------------
 
 

@@ -72,6 +72,7 @@ __all__ = [
     "find_unfinished",
     "interruptible",
     "read_journal_key",
+    "rekey_journal",
 ]
 
 ENV_STOP_AFTER = "AK_TEST_STOP_AFTER"
@@ -500,6 +501,35 @@ def read_journal_key(run_dir: str | Path) -> str:
         return str(head["key"])
     except (OSError, ValueError, KeyError) as exc:
         raise FormatError(f"{path}: not a readable assemblykit journal ({exc})") from None
+
+
+def rekey_journal(run_dir: str | Path, old: str, new: str) -> bool:
+    """Give ``run_dir``'s journal the key ``new`` if its header holds ``old`` (a key scheme
+    changed, the inputs did not: bench's dataset key went from file bytes to content, and
+    the same bytes are the same content). The journal is rewritten whole to a temporary
+    name, fsync'ed and renamed into place, so a kill leaves the old or the new one. Returns
+    whether it was rekeyed (False when there is no journal or its key is not ``old``)."""
+    path = Path(run_dir) / JOURNAL_NAME
+    try:
+        if read_journal_key(run_dir) != old or old == new:
+            return False
+    except FormatError:
+        return False
+    raw = path.read_bytes()
+    first, sep, rest = raw.partition(b"\n")
+    head = json.loads(first)
+    head["key"] = str(new)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(json.dumps(head).encode() + b"\n" + rest)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return True
 
 
 def find_unfinished(root: str | Path, key: str, pattern: str = "*/*") -> Path | None:

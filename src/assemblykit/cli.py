@@ -161,7 +161,7 @@ def bench(
         None,
         "--reuse",
         metavar="RUN_DIR",
-        help="Copy the fits of another bench run (same data bytes, split and settings; "
+        help="Copy the fits of another bench run (same data, split and settings; "
         "the same spec and seed) instead of refitting them (repeatable).",
     ),
     workers: str = typer.Option(

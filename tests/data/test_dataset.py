@@ -155,3 +155,63 @@ def test_writer_refuses_mismatched_batches_and_resume(tmp_path):
     other = _ds(c=3)
     with pytest.raises(FormatError, match="cannot resume"):
         DatasetWriter(tmp_path / "a.h5", other)
+
+
+
+def _reencode(src, dst, **create):
+    """``src``'s root attributes and fields written again by h5py with other storage
+    settings (what another h5py / HDF5 build does to the bytes, the samples unchanged)."""
+    with h5py.File(src, "r") as a, h5py.File(dst, "w") as b:
+        for k, v in a.attrs.items():
+            b.attrs[k] = v
+        for name in a:
+            b.create_dataset(name, data=a[name][()], dtype=a[name].dtype, **create)
+    return dst
+
+
+def test_dataset_digest_follows_the_samples_not_the_hdf5_encoding(tmp_path):
+    import hashlib
+
+    from assemblykit.data import dataset_digest, save_dataset
+
+    ds = _ds(n=40, length=30)
+    p = save_dataset(ds, tmp_path / "a.h5")
+    plain = _reencode(p, tmp_path / "b.h5")  # contiguous, uncompressed
+    packed = _reencode(p, tmp_path / "c.h5", chunks=True, compression="gzip", compression_opts=9)
+    assert len({hashlib.sha256(q.read_bytes()).hexdigest() for q in (p, plain, packed)}) == 3
+    digest = dataset_digest(p)
+    assert len(digest) == 64
+    assert dataset_digest(plain) == digest == dataset_digest(packed)
+
+    X = ds.X.copy()
+    X[17, 1, 5] = np.nextafter(X[17, 1, 5], np.float32(np.inf))  # one value, one ulp
+    assert dataset_digest(save_dataset(_ds(n=40, length=30, X=X), tmp_path / "d.h5")) != digest
+    meta = _ds(n=40, length=30, meta={"task": "unit", "nested": {"k": [1, 3]}})
+    assert dataset_digest(save_dataset(meta, tmp_path / "e.h5")) != digest
+    names = _ds(n=40, length=30, channel_names=["g0", "g1"])
+    assert dataset_digest(save_dataset(names, tmp_path / "f.h5")) != digest
+    split = ds.split.copy()
+    split[0] = "test"  # one text value
+    assert dataset_digest(save_dataset(_ds(n=40, length=30, split=split), tmp_path / "g.h5")) != digest  # noqa: E501
+
+
+def test_dataset_digest_ignores_recorder_keys_and_refuses_non_datasets(tmp_path):
+    from assemblykit.data import dataset_digest, save_dataset
+
+    ds = _ds()
+    w = DatasetWriter(tmp_path / "w.h5", ds.subset([0]))
+    w.append(ds.subset(range(6)), key="ep0")
+    w.append(ds.subset(range(6, 12)), key="ep1")
+    w.close()
+    with h5py.File(tmp_path / "w.h5", "r") as f:
+        assert "_keys" in f
+    assert dataset_digest(tmp_path / "w.h5") == dataset_digest(save_dataset(ds, tmp_path / "s.h5"))
+
+    (tmp_path / "x.csv").write_text("t,x\n0,1\n")
+    with pytest.raises(FormatError, match="x.csv"):
+        dataset_digest(tmp_path / "x.csv")
+    raw = tmp_path / "plain.h5"
+    with h5py.File(raw, "w") as f:
+        f["X"] = np.zeros((2, 3))
+    with pytest.raises(FormatError, match="not an assemblykit dataset"):
+        dataset_digest(raw)

@@ -166,3 +166,38 @@ def test_the_journal_key_of_a_folder_dataset_follows_its_files(tmp_path):
     assert changed != key
     (demos / "line_000.csv").write_text("t,x,y\n0,0,0\n")
     assert run_key(cfg) not in (key, changed)
+
+
+def test_the_journal_key_of_an_hdf5_dataset_follows_its_samples_not_its_bytes(tmp_path):
+    # another h5py / HDF5 build writes the same samples to other bytes: the same run
+    import h5py
+
+    from assemblykit.data import save_dataset
+    from assemblykit.tasks.bench import run_key
+
+    rng = np.random.default_rng(0)
+    ds = Dataset(X=rng.normal(size=(10, 2, 16)), y=np.arange(10) % 2)
+    p = save_dataset(ds, tmp_path / "d.h5")
+    key = run_key(BenchConfig(dataset=str(p), models=["knn-dtw"]))
+    other = tmp_path / "other" / "d.h5"
+    other.parent.mkdir()
+    with h5py.File(p, "r") as a, h5py.File(other, "w") as b:
+        for k, v in a.attrs.items():
+            b.attrs[k] = v
+        for name in a:
+            b.create_dataset(name, data=a[name][()])  # contiguous, no gzip: other bytes
+    assert other.read_bytes() != p.read_bytes()
+    moved = tmp_path / "d2.h5"
+    other.replace(moved)
+    p.unlink()
+    moved.replace(p)  # the same path, other bytes, the same samples
+    assert run_key(BenchConfig(dataset=str(p), models=["knn-dtw"])) == key
+    X = ds.X.copy()
+    X[3, 1, 7] += 1.0
+    save_dataset(Dataset(X=X, y=ds.y), p)
+    assert run_key(BenchConfig(dataset=str(p), models=["knn-dtw"])) != key
+    csv = tmp_path / "s.csv"  # not an assemblykit dataset: keyed by its bytes
+    csv.write_text("a\n1\n")
+    k1 = run_key(BenchConfig(dataset=str(csv), models=["knn-dtw"]))
+    csv.write_text("a\n2\n")
+    assert run_key(BenchConfig(dataset=str(csv), models=["knn-dtw"])) != k1

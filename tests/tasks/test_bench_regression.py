@@ -257,10 +257,10 @@ def test_reuse_copies_the_same_fits_from_another_run_and_refuses_other_runs(line
     # not a run directory
     with pytest.raises(ConfigError, match="not a bench run"):
         run_bench(cfg([LINEAR], "d"), progress=False, reuse=[tmp_path])
-    # the same path with other bytes: the source's journal key no longer matches
+    # the same path with other samples: the source's journal key no longer matches
     ds = Dataset.load(linear_path)
     other = dataclasses.replace(ds, targets=ds.targets + 1.0).save(tmp_path / "lin.h5")
-    with pytest.raises(ConfigError, match="other dataset bytes"):
+    with pytest.raises(ConfigError, match="other dataset content"):
         run_bench(
             BenchConfig(dataset=str(other), models=[LINEAR], split="group", seeds=2,
                         device="cpu", out=str(tmp_path / "e"), figures=False),

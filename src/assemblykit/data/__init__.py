@@ -10,11 +10,12 @@ from assemblykit.data._splits import (
     stratified_splits,
     train_val_test_split,
 )
-from assemblykit.data._store import DatasetWriter, load_dataset, save_dataset
+from assemblykit.data._store import DatasetWriter, dataset_digest, load_dataset, save_dataset
 
 __all__ = [
     "Dataset",
     "DatasetWriter",
+    "dataset_digest",
     "group_splits",
     "list_archive_datasets",
     "list_datasets",

@@ -33,6 +33,7 @@ folder, which a rerun joins again, or the final file). :func:`load_dataset` read
 from __future__ import annotations
 
 import glob
+import hashlib
 import json
 import os
 import shutil
@@ -297,6 +298,50 @@ def load_dataset(path: str | Path) -> Dataset:
         for name in header["fields"]:
             kwargs[name] = _read_field(f, name, path, shapes)
     return _to_dataset(kwargs, path)
+
+
+def dataset_digest(path: str | Path) -> str:
+    """SHA-256 of a dataset file's **content**: its header and, per field in the header's
+    order, the field's name, dtype, shape and values. How HDF5 encoded them does not count
+    (library version, file-format bookkeeping, compression, chunking), so two files written
+    from the same samples by other h5py / HDF5 builds have one digest while their bytes
+    differ (the caec data of ``benchmarks/configs/simulate_caec1000_64.toml``: three byte
+    streams from h5py 3.14, 3.15 and 3.16, one content). The batch keys of a recorder
+    (``/_keys``) are bookkeeping, not samples, and do not count either. Fields are read a
+    block of rows at a time, so memory stays bounded on large image datasets.
+
+    Raises
+    ------
+    FormatError
+        ``path`` is not a readable assemblykit dataset file.
+    """
+    path = Path(path)
+    f = _open_checked(path)
+    with f:
+        header = _read_header(f, path)
+        shapes = header.get("shapes", {})
+        h = hashlib.sha256(FORMAT.encode() + b"\0")
+        h.update(json.dumps(header, sort_keys=True, allow_nan=True).encode())
+        for name in header["fields"]:
+            d = _check_field(f, name, path, shapes)
+            text = d.dtype.kind in "OS"
+            h.update(f"\0{name}\0{'text' if text else d.dtype.str}\0{list(d.shape)}\0".encode())
+            per_row = max(1, int(np.prod(d.shape[1:], dtype=np.int64)) * max(d.dtype.itemsize, 1))
+            step = max(1, (64 << 20) // per_row)
+            try:
+                for i in range(0, int(d.shape[0]), step):
+                    block = d[i : i + step]
+                    if text:
+                        for v in _decode(np.asarray(block).reshape(-1), f"{path}: field {name!r}"):
+                            b = str(v).encode()
+                            h.update(len(b).to_bytes(8, "little") + b)
+                    else:
+                        h.update(np.ascontiguousarray(block).tobytes())
+            except (OSError, RuntimeError, ValueError, TypeError) as exc:
+                if isinstance(exc, FormatError):
+                    raise
+                raise FormatError(f"{path}: field {name!r} cannot be read ({exc}); truncated?") from None  # fmt: skip
+    return h.hexdigest()
 
 
 _HEADER_JSON = "header.json"

@@ -308,19 +308,39 @@ def pairwise_tests(
     return out
 
 
-def run_key(cfg: Config, drop: tuple[str, ...] = ("out", "figures")) -> str:
-    """The journal key of a run: its configuration (without where it is written) and the
-    SHA-256 of its dataset's bytes: a file's, or for a folder (teaching CSVs) every file's
-    under it with its relative name. A changed dataset is a new run; the same bytes at the
-    same path resume it whenever they were written, so a dataset that ``simulate``
-    regenerates from the same config and seed (byte-identical, whatever the worker count)
-    continues a run kept from another machine (``--resume RUN_DIR``). An archive name is
-    keyed by the name (the shipped archives do not change under a release)."""
+def run_key(
+    cfg: Config, drop: tuple[str, ...] = ("out", "figures"), *, legacy: bool = False
+) -> str:
+    """The journal key of a run: its configuration (without where it is written) and a
+    SHA-256 of its dataset. For an assemblykit HDF5 dataset that is the digest of its
+    content (:func:`~assemblykit.data.dataset_digest`: header and sample values, not the
+    HDF5 encoding); for any other file its bytes, and for a folder (teaching CSVs) every
+    file's bytes under it with its relative name. A changed dataset is a new run; the same
+    samples at the same path resume it whenever and by whatever h5py they were written, so
+    a dataset that ``simulate`` regenerates from the same config and seed (the same samples
+    whatever the worker count, under the same MuJoCo) continues a run kept from another
+    machine (``--resume RUN_DIR``). Keyed by file bytes, a newer h5py / HDF5 build alone
+    made such a regeneration a new run (session 15: the same caec samples in three byte
+    streams). An archive name is keyed by the name (the shipped archives do not change
+    under a release).
+
+    ``legacy=True`` gives the key of the file-bytes scheme (before session 15) for every
+    dataset: :func:`open_run` and :func:`reuse_fits` rekey a journal that still holds it
+    (the same bytes are the same content)."""
     from assemblykit._resume import config_key, content_digest
+    from assemblykit.data import dataset_digest
+    from assemblykit.errors import FormatError
 
     d = {k: v for k, v in cfg.to_dict().items() if k not in drop}
     path = Path(str(getattr(cfg, "dataset", "")))
-    if path.is_file() or (path.is_dir() and str(path) not in ("", ".")):
+    if path.is_file() and legacy:
+        d["dataset_sha256"] = content_digest(path, data=True)
+    elif path.is_file():
+        try:
+            d["dataset_content_sha256"] = dataset_digest(path)
+        except FormatError:  # not an assemblykit dataset: its loader says what it is
+            d["dataset_sha256"] = content_digest(path, data=True)
+    elif path.is_dir() and str(path) not in ("", "."):
         d["dataset_sha256"] = content_digest(path, data=True)
     return config_key(d)
 
@@ -342,13 +362,19 @@ def open_run(
     stay out of the journal key); ``extra`` adds inputs that are not in the config."""
     import sys
 
-    from assemblykit._resume import Journal, config_key, find_unfinished
+    from assemblykit._resume import Journal, config_key, find_unfinished, rekey_journal
     from assemblykit.evaluate import make_run_dir
 
     key = run_key(cfg, drop)
+    legacy = run_key(cfg, drop, legacy=True)
     if extra:
         key = config_key({"config": key, **extra})
+        legacy = config_key({"config": legacy, **extra})
     run = Path(run_dir) if run_dir else find_unfinished(cfg.out, key)
+    if run is None:  # an interrupted run keyed by the dataset's bytes (before session 15)
+        run = find_unfinished(cfg.out, legacy)
+    if run is not None and rekey_journal(run, legacy, key):
+        print(f"{run}: journal rekeyed from the dataset's bytes to its content", file=sys.stderr)
     if run is None:
         run = make_run_dir(cfg.out, name)
     journal = Journal(run, key=key, total=total, what=what)
@@ -376,14 +402,14 @@ def reuse_fits(
     ds,
 ) -> dict[str, str]:
     """Copy into ``journal`` the fits of other run directories (``bench --reuse RUN_DIR``)
-    that are the same fits as this run's: the same spec and seed, on the same dataset bytes
-    (the source journal's key is recomputed on this run's dataset and must match), with
+    that are the same fits as this run's: the same spec and seed, on the same dataset (the
+    source journal's key is recomputed on this run's dataset and must match: :func:`run_key`), with
     every other setting equal (only :data:`_REUSE_FREE` may differ) and the same train and
     test indices for that seed (``split_fn(ds, source_config)``). Two tables that share a
     model (seed 002's Tables 1 and 2 both hold the proposed model) then fit it once.
     Returns ``{unit id: source run}`` of the fits copied; a source that is not such a run
     is a :class:`ConfigError` naming what differs."""
-    from assemblykit._resume import JOURNAL_NAME, Journal, read_journal_key
+    from assemblykit._resume import JOURNAL_NAME, Journal, read_journal_key, rekey_journal
 
     reused: dict[str, str] = {}
     mine = {k: v for k, v in cfg.to_dict().items() if k not in _REUSE_FREE}
@@ -403,10 +429,12 @@ def reuse_fits(
                 f"--reuse {src}: its fits are not this run's; settings differ: "
                 + ", ".join(f"{k} {theirs.get(k)!r} there, {mine.get(k)!r} here" for k in differ)
             )
-        key = read_journal_key(src)
-        if key != run_key(other):
+        key, want, legacy = read_journal_key(src), run_key(other), run_key(other, legacy=True)
+        if key == legacy and rekey_journal(src, legacy, want):  # the same bytes: same content
+            key = want
+        if key != want:
             raise ConfigError(
-                f"--reuse {src}: its journal was written on other dataset bytes than "
+                f"--reuse {src}: its journal was written on other dataset content than "
                 f"{cfg.dataset!r} (or its config.toml was edited since)"
             )
         done = Journal(src, key=key).done()
