@@ -237,16 +237,21 @@ def test_bench_sigint_after_a_fit_keeps_it_and_rerun_gives_identical_metrics(ser
     assert Journal(run, key=first.key).complete
 
 
+def _regression_data(path, seed):
+    """A 40-sample, two-target regression dataset saved at ``path``: ``(path, X, targets)``."""
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(40, 1, 16)).astype(np.float32)
+    targets = np.stack([X[:, 0, :8].mean(1), X[:, 0, 8:].mean(1)], 1).astype(np.float32)
+    Dataset(X=X, targets=targets, target_names=("u", "v"), meta={"name": "reg"}).save(path)
+    return path, X, targets
+
+
 def test_regression_bench_interrupted_in_process_resumes_to_identical_metrics(
     tmp_path, monkeypatch, capsys
 ):
     from assemblykit.tasks.bench import BenchConfig, run_bench
 
-    rng = np.random.default_rng(1)
-    X = rng.normal(size=(40, 1, 16)).astype(np.float32)
-    targets = np.stack([X[:, 0, :8].mean(1), X[:, 0, 8:].mean(1)], 1).astype(np.float32)
-    path = tmp_path / "reg.h5"
-    Dataset(X=X, targets=targets, target_names=("u", "v"), meta={"name": "reg"}).save(path)
+    path, X, targets = _regression_data(tmp_path / "reg.h5", seed=1)
     spec = "dnn-regression:hidden_units=16,max_epochs=3"
 
     def cfg(out):
@@ -297,11 +302,7 @@ def test_bench_resumes_on_the_same_samples_in_other_bytes_and_rekeys_old_journal
     from assemblykit._resume import read_journal_key
     from assemblykit.tasks.bench import BenchConfig, run_bench, run_key
 
-    rng = np.random.default_rng(2)
-    X = rng.normal(size=(40, 1, 16)).astype(np.float32)
-    targets = np.stack([X[:, 0, :8].mean(1), X[:, 0, 8:].mean(1)], 1).astype(np.float32)
-    path = tmp_path / "reg.h5"
-    Dataset(X=X, targets=targets, target_names=("u", "v"), meta={"name": "reg"}).save(path)
+    path, _, _ = _regression_data(tmp_path / "reg.h5", seed=2)
 
     def cfg(out):
         return BenchConfig(dataset=str(path), models=["dnn-regression:hidden_units=8,max_epochs=2"],
