@@ -320,8 +320,8 @@ def run_key(
     a dataset that ``simulate`` regenerates from the same config and seed (the same samples
     whatever the worker count, under the same MuJoCo) continues a run kept from another
     machine (``--resume RUN_DIR``). Keyed by file bytes, a newer h5py / HDF5 build alone
-    made such a regeneration a new run (session 15: the same caec samples in three byte
-    streams). An archive name is keyed by the name (the shipped archives do not change
+    made such a regeneration a new run (session 15: h5py 3.12-3.16 write the same caec
+    samples to five byte streams). An archive name is keyed by the name (the shipped archives do not change
     under a release).
 
     ``legacy=True`` gives the key of the file-bytes scheme (before session 15) for every
