@@ -59,12 +59,15 @@ def test_identical_to_aeon_on_basic_motions(basic_motions, window, k, weights):
         distance="dtw", distance_params={"window": window}, n_neighbors=k, weights=weights
     ).fit(X_tr, y_tr)
     np.testing.assert_array_equal(ours.predict(X_te), aeon.predict(X_te))
-    np.testing.assert_array_equal(ours.predict_proba(X_te), aeon.predict_proba(X_te))
+    # the same DTW to the last bits: with aeon 1.6 / numba 0.63 (session 15's install) the
+    # distances, and the distance-weighted probabilities, differ from ours by an ulp on some
+    # pairs (a summation order), where earlier installs were identical
+    np.testing.assert_allclose(ours.predict_proba(X_te), aeon.predict_proba(X_te), rtol=1e-12, atol=1e-15)  # noqa: E501
     np.testing.assert_array_equal(ours.classes_, aeon.classes_)
     d_ours, i_ours = ours.kneighbors(X_te[:8])
     d_aeon, i_aeon = aeon.kneighbors(X_te[:8])
     np.testing.assert_array_equal(i_ours, i_aeon)
-    np.testing.assert_array_equal(d_ours, d_aeon)
+    np.testing.assert_allclose(d_ours, d_aeon, rtol=1e-12, atol=0)
 
 
 def test_ties_at_the_kth_distance_are_broken_as_aeon_does():
@@ -93,7 +96,7 @@ def test_kneighbors_distances_are_dtw(basic_motions):
     for q in range(3):
         full = [aeon_dtw(X_te[q], X_tr[t], window=0.1) for t in range(len(X_tr))]
         np.testing.assert_array_equal(idx[q], np.argsort(full, kind="stable")[:5])
-        np.testing.assert_array_equal(dist[q], np.sort(full)[:5])
+        np.testing.assert_allclose(dist[q], np.sort(full)[:5], rtol=1e-12, atol=0)  # ulps
 
 
 def test_2d_float32_and_threads_give_the_same_predictions(gunpoint):
