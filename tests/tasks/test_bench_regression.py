@@ -191,6 +191,12 @@ def test_shipped_bench_configs_load_and_name_registered_regressors(path):
         cfg = CaecConfig.from_toml(path)
         assert cfg.n_episodes * cfg.samples_per_episode >= 6000 and cfg.height == 64
         return
+    if path.name.startswith("simulate_mpcc"):  # the aligner's data: seed 003's 12,000 pairs
+        from assemblykit.sim.mpcc import MpccConfig
+
+        cfg = MpccConfig.from_toml(path)
+        assert cfg.n_episodes * cfg.samples_per_episode == 12000 and cfg.height == cfg.width
+        return
     cfg = BenchConfig.from_toml(path)
     assert cfg.split == "group" and cfg.sequences and cfg.seeds >= 3
     for spec in cfg.models:
