@@ -305,8 +305,8 @@ def dataset_digest(path: str | Path) -> str:
     order, the field's name, dtype, shape and values. How HDF5 encoded them does not count
     (library version, file-format bookkeeping, compression, chunking), so two files written
     from the same samples by other h5py / HDF5 builds have one digest while their bytes
-    differ (the caec data of ``benchmarks/configs/simulate_caec1000_64.toml``: three byte
-    streams from h5py 3.14, 3.15 and 3.16, one content). The batch keys of a recorder
+    differ (the caec data of ``benchmarks/configs/simulate_caec1000_64.toml``: five byte
+    streams from h5py 3.12-3.16, one content). The batch keys of a recorder
     (``/_keys``) are bookkeeping, not samples, and do not count either. Fields are read a
     block of rows at a time, so memory stays bounded on large image datasets.
 
