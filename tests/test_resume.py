@@ -293,12 +293,10 @@ def test_regression_bench_interrupted_in_process_resumes_to_identical_metrics(
 
 
 def test_bench_resumes_on_the_same_samples_in_other_bytes_and_rekeys_old_journals(
-    tmp_path, monkeypatch, capsys
+    tmp_path, monkeypatch, capsys, reencode_h5
 ):
     # another h5py writes the same samples to other bytes: an interrupted run resumes on
     # them; a journal of the file-bytes key scheme (before session 15) is rekeyed and resumed
-    import h5py
-
     from assemblykit._resume import read_journal_key
     from assemblykit.tasks.bench import BenchConfig, run_bench, run_key
 
@@ -333,11 +331,7 @@ def test_bench_resumes_on_the_same_samples_in_other_bytes_and_rekeys_old_journal
 
     run = interrupted("reencoded")
     copy = tmp_path / "copy.h5"
-    with h5py.File(path, "r") as a, h5py.File(copy, "w") as b:
-        for k, v in a.attrs.items():
-            b.attrs[k] = v
-        for name in a:
-            b.create_dataset(name, data=a[name][()])  # contiguous, uncompressed
+    reencode_h5(path, copy)  # contiguous, uncompressed
     assert copy.read_bytes() != path.read_bytes()
     copy.replace(path)
     doc = run_bench(cfg("reencoded"), progress=False)

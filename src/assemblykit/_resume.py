@@ -516,7 +516,7 @@ def rekey_journal(run_dir: str | Path, old: str, new: str) -> bool:
     except FormatError:
         return False
     raw = path.read_bytes()
-    first, sep, rest = raw.partition(b"\n")
+    first, _, rest = raw.partition(b"\n")
     head = json.loads(first)
     head["key"] = str(new)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")

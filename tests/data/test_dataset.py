@@ -158,26 +158,15 @@ def test_writer_refuses_mismatched_batches_and_resume(tmp_path):
 
 
 
-def _reencode(src, dst, **create):
-    """``src``'s root attributes and fields written again by h5py with other storage
-    settings (what another h5py / HDF5 build does to the bytes, the samples unchanged)."""
-    with h5py.File(src, "r") as a, h5py.File(dst, "w") as b:
-        for k, v in a.attrs.items():
-            b.attrs[k] = v
-        for name in a:
-            b.create_dataset(name, data=a[name][()], dtype=a[name].dtype, **create)
-    return dst
-
-
-def test_dataset_digest_follows_the_samples_not_the_hdf5_encoding(tmp_path):
+def test_dataset_digest_follows_the_samples_not_the_hdf5_encoding(tmp_path, reencode_h5):
     import hashlib
 
     from assemblykit.data import dataset_digest, save_dataset
 
     ds = _ds(n=40, length=30)
     p = save_dataset(ds, tmp_path / "a.h5")
-    plain = _reencode(p, tmp_path / "b.h5")  # contiguous, uncompressed
-    packed = _reencode(p, tmp_path / "c.h5", chunks=True, compression="gzip", compression_opts=9)
+    plain = reencode_h5(p, tmp_path / "b.h5")  # contiguous, uncompressed
+    packed = reencode_h5(p, tmp_path / "c.h5", chunks=True, compression="gzip", compression_opts=9)
     assert len({hashlib.sha256(q.read_bytes()).hexdigest() for q in (p, plain, packed)}) == 3
     digest = dataset_digest(p)
     assert len(digest) == 64

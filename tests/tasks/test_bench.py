@@ -168,10 +168,10 @@ def test_the_journal_key_of_a_folder_dataset_follows_its_files(tmp_path):
     assert run_key(cfg) not in (key, changed)
 
 
-def test_the_journal_key_of_an_hdf5_dataset_follows_its_samples_not_its_bytes(tmp_path):
+def test_the_journal_key_of_an_hdf5_dataset_follows_its_samples_not_its_bytes(
+    tmp_path, reencode_h5
+):
     # another h5py / HDF5 build writes the same samples to other bytes: the same run
-    import h5py
-
     from assemblykit.data import save_dataset
     from assemblykit.tasks.bench import run_key
 
@@ -181,11 +181,7 @@ def test_the_journal_key_of_an_hdf5_dataset_follows_its_samples_not_its_bytes(tm
     key = run_key(BenchConfig(dataset=str(p), models=["knn-dtw"]))
     other = tmp_path / "other" / "d.h5"
     other.parent.mkdir()
-    with h5py.File(p, "r") as a, h5py.File(other, "w") as b:
-        for k, v in a.attrs.items():
-            b.attrs[k] = v
-        for name in a:
-            b.create_dataset(name, data=a[name][()])  # contiguous, no gzip: other bytes
+    reencode_h5(p, other)  # contiguous, no gzip: other bytes
     assert other.read_bytes() != p.read_bytes()
     moved = tmp_path / "d2.h5"
     other.replace(moved)

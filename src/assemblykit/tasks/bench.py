@@ -57,7 +57,7 @@ import numpy as np
 
 from assemblykit._io import json_safe, write_csv, write_json
 from assemblykit.config import Config
-from assemblykit.errors import ConfigError, DataError
+from assemblykit.errors import ConfigError, DataError, FormatError
 from assemblykit.registry import MODELS, parse_spec
 
 SPLITS = ("archive", "stratified", "group", "random")
@@ -329,7 +329,6 @@ def run_key(
     (the same bytes are the same content)."""
     from assemblykit._resume import config_key, content_digest
     from assemblykit.data import dataset_digest
-    from assemblykit.errors import FormatError
 
     d = {k: v for k, v in cfg.to_dict().items() if k not in drop}
     path = Path(str(getattr(cfg, "dataset", "")))
@@ -362,19 +361,33 @@ def open_run(
     stay out of the journal key); ``extra`` adds inputs that are not in the config."""
     import sys
 
-    from assemblykit._resume import Journal, config_key, find_unfinished, rekey_journal
+    from assemblykit._resume import (
+        Journal,
+        config_key,
+        find_unfinished,
+        read_journal_key,
+        rekey_journal,
+    )
     from assemblykit.evaluate import make_run_dir
 
-    key = run_key(cfg, drop)
-    legacy = run_key(cfg, drop, legacy=True)
-    if extra:
-        key = config_key({"config": key, **extra})
-        legacy = config_key({"config": legacy, **extra})
+    def keyed(legacy: bool = False) -> str:
+        k = run_key(cfg, drop, legacy=legacy)
+        return config_key({"config": k, **extra}) if extra else k
+
+    def holds_other_key(run: Path) -> bool:
+        try:
+            return read_journal_key(run) != key
+        except FormatError:  # no journal there yet, or one that Journal refuses below
+            return False
+
+    key = keyed()
     run = Path(run_dir) if run_dir else find_unfinished(cfg.out, key)
-    if run is None:  # an interrupted run keyed by the dataset's bytes (before session 15)
-        run = find_unfinished(cfg.out, legacy)
-    if run is not None and rekey_journal(run, legacy, key):
-        print(f"{run}: journal rekeyed from the dataset's bytes to its content", file=sys.stderr)
+    if run is None or holds_other_key(run):
+        # perhaps a run keyed by the dataset's bytes (before session 15): hash them only now
+        legacy = keyed(legacy=True)
+        run = run or find_unfinished(cfg.out, legacy)
+        if run is not None and rekey_journal(run, legacy, key):
+            print(f"{run}: journal rekeyed from the dataset's bytes to its content", file=sys.stderr)  # fmt: skip
     if run is None:
         run = make_run_dir(cfg.out, name)
     journal = Journal(run, key=key, total=total, what=what)
@@ -429,9 +442,12 @@ def reuse_fits(
                 f"--reuse {src}: its fits are not this run's; settings differ: "
                 + ", ".join(f"{k} {theirs.get(k)!r} there, {mine.get(k)!r} here" for k in differ)
             )
-        key, want, legacy = read_journal_key(src), run_key(other), run_key(other, legacy=True)
-        if key == legacy and rekey_journal(src, legacy, want):  # the same bytes: same content
-            key = want
+        key, want = read_journal_key(src), run_key(other)
+        # a journal keyed by the dataset's bytes (before session 15): same bytes, same content
+        if key != want:
+            legacy = run_key(other, legacy=True)
+            if key == legacy and rekey_journal(src, legacy, want):
+                key = want
         if key != want:
             raise ConfigError(
                 f"--reuse {src}: its journal was written on other dataset content than "
