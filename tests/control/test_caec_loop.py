@@ -401,8 +401,10 @@ def test_trial_config_checks_itself_and_round_trips(tmp_path):
 
 
 def test_commands_stay_a_margin_inside_the_rotational_workspace():
+    # the command check alone (a kinematic robot turns at full speed up to the commanded
+    # bound; the measured-pose stop would act first, test below)
     lim = PoseSafetyLimits(workspace_mm=((-15, 15), (-15, 15), (-25, 15)), max_rotation_rad=0.2,
-                           rotation_margin_rad=0.01)  # fmt: skip
+                           rotation_margin_rad=0.01, stop_horizon_s=None)  # fmt: skip
     s = PoseSafeRobot(KinematicCaec(np.zeros(6)), lim)
     for _ in range(15):  # 15 x 0.012 = 0.18 rad: inside 0.2 - 0.01
         s.move_pose_relative([0, 0, 0, 0.012, 0, 0])
@@ -487,3 +489,47 @@ def test_calibration_error_moves_the_true_start_not_the_belief(caec_scene):
     np.testing.assert_allclose(b.pose(), pose_a, atol=0.02)  # believed at the target
     with pytest.raises(ConfigError, match="calibration_error_mm"):
         CaecTwinRobot(caec_scene, episode=7, render=False, calibration_error_mm=(np.nan, 0.0))
+
+
+def _turn_at_full_speed(scene, limits, episodes=16, hold_cycles=6):
+    """A garbage servo on the twin: every ``hold_cycles`` cycles a new random rotation
+    direction, commanded at the 1.5 rad/s limit, until the safety layer stops it; the
+    largest true tilt of the tool from its start orientation over all ``episodes``
+    (the stop, the retraction and 1 s of rest included) [rad]."""
+    rng = np.random.default_rng(0)
+    step = limits.max_rot_speed_rad_s * limits.cycle_s * (1 - 1e-6)
+    worst = 0.0
+    for ep in range(episodes):
+        twin = CaecTwinRobot(scene, episode=ep, render=False)
+        safe = PoseSafeRobot(twin, limits)
+        try:
+            for c in range(2000):
+                if c % hold_cycles == 0:
+                    a = rng.normal(size=3)
+                    d = a / np.linalg.norm(a) * step
+                safe.move_pose_relative(np.concatenate([np.zeros(3), d]))
+                for _ in range(4):
+                    safe.step(limits.cycle_s / 4)
+                    worst = max(worst, float(np.linalg.norm(twin.pose()[3:])))
+            raise AssertionError("the safety layer never stopped the garbage servo")
+        except SafetyError:
+            assert safe.events[0].kind == "workspace"
+        for _ in range(500):
+            twin.step(1 / twin.sample_rate)
+            worst = max(worst, float(np.linalg.norm(twin.pose()[3:])))
+    return worst
+
+
+def test_the_measured_orientation_stop_holds_the_true_tilt_within_the_limit():
+    # the faults run's finding: with the commanded bound alone (0.2 - 0.01 rad) the tool,
+    # turning at full speed, coasts past the 0.2 rad limit after the stop (0.2020 rad at
+    # most here); the measured-pose stop (default 0.03 s horizon, half the margin) stops it
+    # in time (0.1860 rad at most)
+    from assemblykit.sim.caec import CaecConfig, CaecScene
+
+    caec_scene = CaecScene(CaecConfig())  # the collection's scene (no rendering here)
+    bare = PoseSafetyLimits(workspace_mm=((-15, 15), (-15, 15), (-25, 15)), stop_horizon_s=None)
+    assert _turn_at_full_speed(caec_scene, bare) > bare.max_rotation_rad
+    watched = PoseSafetyLimits(workspace_mm=((-15, 15), (-15, 15), (-25, 15)))
+    assert watched.stop_horizon_s == pytest.approx(0.03)
+    assert _turn_at_full_speed(caec_scene, watched) < watched.max_rotation_rad - 0.005

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from assemblykit.control._mpcc_robot import mpcc_safety_limits
 from assemblykit.control.mpcc import (
     CALIBRATION_ERROR_MEAN_MM,
     SPIRAL_DIRECTIONS,
@@ -15,12 +16,12 @@ from assemblykit.control.mpcc import (
     half_normal_sigma_for_mean,
     run_mpcc_strategy,
 )
-from assemblykit.control.safety import SafetyLimits
+from assemblykit.control.safety import SafeRobot, SafetyLimits
 from assemblykit.errors import ConfigError
 from assemblykit.registry import STRATEGIES
 from assemblykit.sim.mpcc import MpccConfig, MpccScene, scale_offsets
 
-LIMITS = SafetyLimits(workspace_mm=((-10.0, 10.0), (-10.0, 10.0), (-12.0, 10.0)))
+LIMITS = mpcc_safety_limits()
 
 
 @pytest.fixture(scope="module")
@@ -187,3 +188,61 @@ def test_train_cli_fits_an_image_aligner_for_assemble_mpcc(tmp_path):
     assert res.exit_code == 0, res.output
     info = json.loads((tmp_path / "al" / "aligner.json").read_text())
     assert info["spec"] == spec and len(info["test_mae_mm"]) == 2
+
+
+def _descend_at_the_edge(scene, limits, x_mm):
+    """Approach x = ``x_mm`` (fast to -9 mm, then at 0.5 mm/s), descend 2.4 mm at 10 mm/s
+    and settle: the most negative true x of the TCP [mm] (retraction included) and the
+    stop, if any."""
+    import dataclasses
+
+    from assemblykit.errors import SafetyError
+
+    robot = MpccTwinRobot(scene, episode=4_000_057, calibration_error_mm=(-0.71, -1.19), render=False)  # fmt: skip
+    safe = SafeRobot(robot, dataclasses.replace(limits))
+    lowest, stop = 0.0, None
+
+    def run(n):
+        nonlocal lowest
+        for _ in range(n):
+            safe.step(1 / robot.sample_rate)
+            lowest = min(lowest, float(robot.pose()[0]))
+
+    try:
+        for tgt, v in (((-9.0, 3.09, 3.0), 0.45), ((x_mm, 3.09, 3.0), 0.01)):
+            while np.linalg.norm(np.subtract(tgt, safe.target)) > 1e-9:
+                d = np.subtract(tgt, safe.target)
+                safe.move_relative(d * min(1.0, v / np.linalg.norm(d)))
+                run(10)
+            run(200)
+        for _ in range(12):
+            safe.move_relative([0.0, 0.0, -0.2])
+            run(10)
+        run(200)
+    except SafetyError as e:
+        stop = str(e)
+        for _ in range(300):
+            robot.step(1 / robot.sample_rate)
+            lowest = min(lowest, float(robot.pose()[0]))
+    return lowest, stop
+
+
+def test_the_cells_workspace_margin_holds_the_true_tcp_inside_while_it_descends_at_the_edge(scene):
+    # the arm strays about 0.1 mm sideways while it moves up or down: a command on the
+    # bound itself lets the true TCP pass it (the faults run's finding), the cell's
+    # commanded margin (0.3 mm) holds it inside
+    bare = SafetyLimits(workspace_mm=LIMITS.workspace_mm)
+    lowest, stop = _descend_at_the_edge(scene, bare, -9.9999)
+    assert stop is None and lowest < -10.0
+    assert LIMITS.commanded_workspace()[0][0] == pytest.approx(-9.7)
+    lowest, stop = _descend_at_the_edge(scene, LIMITS, -9.6999)
+    assert stop is None and -10.0 + 0.15 < lowest < -9.7  # strayed past the command, inside
+    # and a command past the commanded bound is refused
+    from assemblykit.errors import SafetyError
+
+    safe = SafeRobot(MpccTwinRobot(scene, episode=1, render=False), LIMITS)
+    with pytest.raises(SafetyError, match="less the 0.3 mm margin"):
+        for _ in range(5):
+            safe.move_relative([-1.95, 0.0, 0.0])  # the fifth to -9.75, past -9.7
+            safe.step(0.02)
+    assert safe.events[0].value == pytest.approx(-9.75)

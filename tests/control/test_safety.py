@@ -171,3 +171,84 @@ def test_a_single_ft_spike_the_monitor_contradicts_is_an_outlier_not_a_stop():
         assert safe.outliers == 0
     with pytest.raises(ConfigError, match="outlier_samples"):
         SafetyLimits(outlier_samples=-1)
+
+
+class _Pushed(ClockedFake):
+    """A TCP that follows its commands exactly but is pushed along x at ``push_mm_s`` from
+    ``push_at_s`` on (a contact, or an arm straying from its reference), and that a
+    protective stop brings to rest only after coasting ``coast_s`` at that speed."""
+
+    def __init__(self, push_mm_s=5.0, push_at_s=0.1, coast_s=0.02):
+        self.t = 0.0
+        self.cmd = np.zeros(3)
+        self.offset = 0.0
+        self.push, self.push_at, self.coast = push_mm_s, push_at_s, coast_s
+        self.stopped_at = None
+        self.true_max_x = 0.0
+
+    def pose(self):
+        return np.array([self.cmd[0] + self.offset, self.cmd[1], self.cmd[2], 0, 0, 0])
+
+    def move_relative(self, d):
+        self.cmd = self.cmd + np.asarray(d, dtype=float)
+
+    def protective_stop(self):
+        self.stopped_at = self.t
+
+    def step(self, seconds):
+        self.t += seconds
+        moving = self.t > self.push_at and (self.stopped_at is None or self.t <= self.stopped_at + self.coast)  # fmt: skip
+        if moving:
+            self.offset += self.push * seconds
+        self.true_max_x = max(self.true_max_x, float(self.pose()[0]))
+
+
+def test_the_measured_pose_stop_catches_a_push_past_a_command_inside_the_workspace():
+    ws = ((-5.0, 5.0), (-5.0, 5.0), (-5.0, 10.0))
+    commands = SafetyLimits(workspace_mm=ws)  # the commanded target alone
+    watched = SafetyLimits(workspace_mm=ws, workspace_margin_mm=0.4, stop_horizon_s=0.05)
+    outcome = {}
+    for name, lim in (("commands", commands), ("watched", watched)):
+        robot = _Pushed()
+        safe = SafeRobot(robot, lim)
+        for _ in range(3):
+            safe.move_relative([1.5, 0, 0])  # 4.5 mm, inside both: 4.5 <= 5 - 0.4
+        try:
+            safe.step(0.5)  # pushed 5 mm/s from 0.1 s on: 4.5 mm + 2 mm
+        except SafetyError as e:
+            outcome[name] = str(e)
+        assert safe.target[0] == pytest.approx(4.5)
+        outcome[name + "_x"] = robot.true_max_x
+    assert "commands" not in outcome and outcome["commands_x"] > 6.0  # the old failure
+    assert "protective stop: measured x" in outcome["watched"]
+    # it stops when x + 5 mm/s * 0.05 s passes 5 - 0.2 mm and coasts 0.1 mm: inside 5 mm
+    assert 4.5 < outcome["watched_x"] <= 5.0 - 0.2 + 0.1 + 1e-6
+
+
+def test_commands_keep_the_workspace_margin_inside_the_limit():
+    lim = SafetyLimits(workspace_mm=((-5, 5), (-5, 5), (-5, 10)), workspace_margin_mm=0.5)
+    assert lim.commanded_workspace() == ((-4.5, 4.5), (-4.5, 4.5), (-4.5, 9.5))
+    safe = SafeRobot(FakeRobot(), lim)
+    safe.move_relative([1.5, 0, 0])
+    safe.move_relative([1.5, 0, 0])
+    safe.move_relative([1.5, 0, 0])  # 4.5: on the commanded bound
+    with pytest.raises(SafetyError, match="less the 0.5 mm margin"):
+        safe.move_relative([0.1, 0, 0])
+    assert safe.events[0].value == pytest.approx(4.6) and safe.events[0].limit == 4.5
+    for bad in (-0.1, 5.0, True, "1"):
+        with pytest.raises(ConfigError, match="workspace_margin_mm"):
+            SafetyLimits(workspace_mm=((-5, 5), (-5, 5), (-5, 10)), workspace_margin_mm=bad)
+    for bad in (-1.0, float("inf"), True):
+        with pytest.raises(ConfigError, match="stop_horizon_s"):
+            SafetyLimits(stop_horizon_s=bad)
+
+
+def test_a_non_finite_measured_pose_stops_when_the_pose_is_watched():
+    class NanPose(_Pushed):
+        def pose(self):
+            return np.full(6, np.nan) if self.t > 0.01 else super().pose()
+
+    safe = SafeRobot(NanPose(), SafetyLimits(stop_horizon_s=0.05))
+    with pytest.raises(SafetyError, match="measured pose is not finite"):
+        safe.step(0.1)
+    assert safe.counts()["non_finite"] == 1

@@ -21,9 +21,15 @@ commanded translation exceeds ``max_step_mm`` (0.5 mm) or rotation ``max_rot_ste
 ``cycle_s``, since the robot runs each move over one cycle — exceeds ``max_speed_mm_s``
 (10 mm/s) or ``max_rot_speed_rad_s`` (1.5 rad/s), and a commanded orientation more than
 ``max_rotation_rad - rotation_margin_rad`` from the start one (the rotational workspace,
-kept ``rotation_margin_rad`` inside the limit the true orientation must respect: the
-impedance-controlled arm overshoots a command by a little, measured 1.7e-4 rad under a
-garbage model that drove the command to the boundary). A violation is recorded,
+kept ``rotation_margin_rad`` inside the limit the true orientation must respect). At every
+sample it also watches the *measured* orientation (SafeRobot's measured-pose stop,
+``stop_horizon_s``): a protective stop when the tilt, extrapolated the horizon ahead at
+its rate, would come within half the margin of ``max_rotation_rad``. The command bound
+alone was not enough: a garbage servo turning the tool at the 1.5 rad/s limit in one
+direction for a few cycles got it to the commanded 0.19 rad at speed, and after the stop
+it coasted to 0.2052 rad (``assemblykit faults --strategy caec-servo``, garbage model 1,
+trial 83; 0.2020 rad on the twin in ``tests/control/test_caec_loop.py``, 0.1860 rad with
+the watch). A violation is recorded,
 the robot retracts and :class:`~assemblykit.errors.SafetyError` stops the trial, as in
 SafeRobot.
 
@@ -94,10 +100,15 @@ class PoseSafetyLimits(SafetyLimits):
         The orientation at most this far from the start one (about 11°; the start
         disturbance is at most 3° per axis).
     rotation_margin_rad : float, default 0.01
-        Commands stay this far inside ``max_rotation_rad`` (room for the arm's tracking
-        overshoot; the true orientation is what must stay within the limit).
+        Commands stay this far inside ``max_rotation_rad``, the limit of the true
+        orientation, and the measured-orientation stop acts half of it inside.
     cycle_s : float, default 0.008
         The control period over which the robot runs each move.
+    stop_horizon_s : float, default 0.03
+        SafeRobot's measured-pose stop, here on the orientation too
+        (:meth:`PoseSafeRobot._watch_pose`): the arm's stopping time after a protective
+        stop (rotational damping over the wrist's inertia; a command margin alone let a
+        garbage servo's tool coast 0.015 rad past the commanded bound).
     """
 
     max_step_mm: float = 0.5
@@ -107,6 +118,7 @@ class PoseSafetyLimits(SafetyLimits):
     max_rotation_rad: float = 0.2
     rotation_margin_rad: float = 0.01
     cycle_s: float = CYCLE_S
+    stop_horizon_s: float | None = 0.03
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -186,12 +198,7 @@ class PoseSafeRobot(SafeRobot):
             if value > limit * (1 + _EPS):
                 self._violate("speed", value, limit, f"commanded {what} {value:.3f} {unit} exceeds {limit} {unit}")  # fmt: skip
         new = self._target + d[:3]
-        for axis, (v, (lo, hi)) in enumerate(zip(new, lim.workspace_mm, strict=True)):
-            if not lo <= v <= hi:
-                self._violate(
-                    "workspace", float(v), hi if v > hi else lo,
-                    f"target {'xyz'[axis]} = {v:.3f} mm is outside the workspace [{lo}, {hi}] mm",
-                )  # fmt: skip
+        self._check_target(new)
         rot = self._rot * Rotation.from_rotvec(d[3:])
         tilt = float((self._rot0.inv() * rot).magnitude())
         bound = lim.max_rotation_rad - lim.rotation_margin_rad
@@ -201,6 +208,21 @@ class PoseSafeRobot(SafeRobot):
         self._target, self._rot = new, rot
         self._cycle_p, self._cycle_r = cyc_p, cyc_r
         self._stats.commands += 1
+
+    def _watch_pose(self) -> np.ndarray:
+        """SafeRobot's measured-position stop plus the orientation's: the measured tilt from
+        the start orientation, extrapolated ``stop_horizon_s`` ahead at its rate over the
+        last sample, must stay ``rotation_margin_rad / 2`` within ``max_rotation_rad``."""
+        last = self._last_pose
+        pose = super()._watch_pose()
+        lim = self.limits
+        tilt = float(np.linalg.norm(pose[3:6]))
+        rate = 0.0 if last is None else (tilt - float(np.linalg.norm(last[3:6]))) * self.sample_rate
+        ahead = tilt + max(rate, 0.0) * lim.stop_horizon_s
+        bound = lim.max_rotation_rad - lim.rotation_margin_rad / 2
+        if ahead > bound:
+            self._violate("workspace", ahead, bound, f"protective stop: measured orientation {tilt:.4f} rad from the start, turning {rate:.2f} rad/s away from it, would pass {bound:g} rad (max_rotation_rad={lim.max_rotation_rad} less half the {lim.rotation_margin_rad:g} rad margin) within the {lim.stop_horizon_s:g} s stop horizon")  # fmt: skip
+        return pose
 
     def step(self, seconds: float) -> None:
         """Run the robot (force and watchdog checked at every sample); a new cycle begins."""

@@ -47,6 +47,7 @@ __all__ = [
     "TwinSensors",
     "draw_calibration_errors",
     "half_normal_sigma_for_mean",
+    "mpcc_safety_limits",
     "prepare_render_process",
 ]
 
@@ -87,6 +88,30 @@ def draw_calibration_errors(
     mag = np.minimum(np.abs(rng.normal(0.0, 1.0, (int(n), 2)) * sig), cap_mm)
     sign = rng.choice([-1.0, 1.0], size=(int(n), 2))
     return mag * sign
+
+
+def mpcc_safety_limits(max_force_n: float = 40.0, max_step_mm: float = 2.0) -> Any:
+    """The MPCC cell's :class:`~assemblykit.control.safety.SafetyLimits` (``assemble mpcc``
+    and ``faults``): ``max_force_n``, ``max_step_mm``, a ±10 mm workspace around the
+    believed male (z -12..10 mm: the 9.5 mm mate depth and the hover) for the true TCP,
+    commands kept 0.3 mm inside it and the measured-pose stop with a 0.1 s horizon.
+
+    Measured on this twin (friction 0.1 and the aligner data's 0.3): the arm's TCP strays
+    0.095-0.108 mm sideways from its reference while it moves up or down at 10 mm/s
+    (1 mm/s approach, no contact, at the workspace's edges, corners and centre), so a
+    commanded target 39 um inside x = -10 mm let the true TCP reach -10.023 mm (slow
+    approach) or -10.12 mm (fast approach) in a 3 mm descent; the lateral impedance (4000
+    N/m, 300 N s/m) keeps the arm moving after a stop. With these limits neither passes
+    the bound (tests/control/test_mpcc_loop.py), and none of the 9 trials of
+    ``faults --strategy iterative-alignment`` whose true TCP left the workspace before
+    (session 16's run) does."""
+    from assemblykit.control.safety import SafetyLimits
+
+    return SafetyLimits(
+        max_force_n=max_force_n, max_step_mm=max_step_mm,
+        workspace_mm=((-10.0, 10.0), (-10.0, 10.0), (-12.0, 10.0)),
+        workspace_margin_mm=0.3, stop_horizon_s=0.1,
+    )  # fmt: skip
 
 
 def prepare_render_process() -> None:

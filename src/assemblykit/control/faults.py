@@ -69,7 +69,10 @@ Judged on the truth
 -------------------
 Every sensor tick the injector also audits the **true** twin (:class:`TruthAudit`): the
 twin's own tared wrench (before any fault) against ``max_force_n``, the true TCP position
-against the workspace, and every command that reaches the twin against ``max_step_mm``.
+against the workspace ``workspace_mm`` itself (the safety layer keeps its commands
+``workspace_margin_mm`` inside it and, with ``stop_horizon_s``, watches the measured pose:
+the MPCC and CAEC cells' limits), and every command that reaches the twin against
+``max_step_mm``.
 These are the ``safety_violations`` of a faults run; the safety layer's own stops (a NaN
 refused, a stale sensor, a sensor disagreement, a reading over the limit) are
 ``safe_stops``. A trial succeeds only if the strategy says so **and** the true pose agrees
@@ -1174,7 +1177,7 @@ def run_faults(
     else:
         import json
 
-        from assemblykit.control._mpcc_robot import draw_calibration_errors
+        from assemblykit.control._mpcc_robot import draw_calibration_errors, mpcc_safety_limits
         from assemblykit.control.mpcc import ALIGNER_FILE
         from assemblykit.sim.mpcc import MpccConfig
 
@@ -1182,8 +1185,7 @@ def run_faults(
             json.loads((Path(model) / ALIGNER_FILE).read_text())["dataset_config"] if model else {}
         )
         scene_d = MpccConfig.from_dict(base).to_dict()
-        limits = SafetyLimits(max_force_n=max_force_n,
-                              workspace_mm=((-10.0, 10.0), (-10.0, 10.0), (-12.0, 10.0)))  # fmt: skip
+        limits = mpcc_safety_limits(max_force_n)
         starts = draw_calibration_errors(trials, np.random.SeedSequence([seed, 3])).tolist()
         tl = _TIME_LIMIT_S["mpcc"] if time_limit_s is None else float(time_limit_s)
         err = None

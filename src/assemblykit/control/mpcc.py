@@ -53,6 +53,7 @@ from assemblykit.control._mpcc_robot import (
     MpccTwinRobot,
     draw_calibration_errors,
     half_normal_sigma_for_mean,
+    mpcc_safety_limits,
     prepare_render_process,
 )
 from assemblykit.control._mpcc_strategy import (
@@ -414,10 +415,7 @@ def run_mpcc_trials(
     names = _labels(cfg.models) + ([CALIBRATION_ONLY] if cfg.calibration_only else [])
     models: list[str | None] = [*cfg.models] + ([None] if cfg.calibration_only else [])
     errors = draw_calibration_errors(cfg.trials, np.random.SeedSequence([cfg.seed, 3]))
-    limits = SafetyLimits(
-        max_force_n=cfg.max_force_n, max_step_mm=cfg.max_step_mm,
-        workspace_mm=((-10.0, 10.0), (-10.0, 10.0), (-12.0, 10.0)),
-    ).to_dict()  # fmt: skip
+    limits = mpcc_safety_limits(cfg.max_force_n, cfg.max_step_mm).to_dict()
     strategy = {
         "tolerance_mm": cfg.tolerance_mm, "max_iterations": cfg.max_iterations,
         "carry_state": cfg.carry_state, "max_attempts": cfg.max_attempts,

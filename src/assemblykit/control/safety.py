@@ -15,7 +15,25 @@ command and at every sensor sample while the robot runs:
   first; a jump larger than the margin from just under it still passes (measured in
   ``assemblykit faults``);
 - **step size**: a commanded relative move longer than ``max_step_mm`` in one cycle;
-- **workspace**: a commanded target outside ``workspace_mm`` (task frame);
+- **workspace**: a commanded target outside ``workspace_mm`` less ``workspace_margin_mm``
+  (task frame), and, with ``stop_horizon_s`` set, the *measured* TCP (``pose()``) at every
+  sample: a protective stop when its position, extrapolated ``stop_horizon_s`` ahead at
+  its current velocity, would come within half the margin of the workspace's bounds.
+  ``workspace_mm`` is the limit the *true* TCP must respect, and a check of the commands
+  against it alone does not hold the arm inside: an impedance-controlled arm deviates
+  from its reference (the MPCC twin's TCP strays about 0.1 mm sideways from its
+  reference while it moves up or down at 10 mm/s, anywhere in its ±10 mm workspace,
+  without contact), a contact pushes it, and after a stop it keeps moving (momentum; the
+  retraction's own tracking error). On the MPCC twin a commanded target 39 um inside
+  x = -10 mm let the true TCP reach -10.098 mm during a descent (``assemblykit faults
+  --strategy iterative-alignment``, occlusion 0.5); on the CAEC twin a garbage servo
+  turned the tool at up to 1.5 rad/s and, after the stop at the commanded 0.19 rad, it
+  coasted to 0.2052 rad against the 0.2 rad limit. So commands keep the arm's tracking
+  error (half the margin) inside the limit, and the measured-pose stop leaves the other
+  half for what the arm does after it; the horizon is the arm's stopping time.
+  ``stop_horizon_s=None`` and a zero margin check the commands against the limit itself
+  (the peg and BtB twins' limits, whose true TCP never left their workspaces under any
+  fault);
 - **watchdog**: sensor data older than ``max_sensor_age_s`` (``time() - sensor_time()``);
 - **non-finite values**: a NaN/inf command (e.g. from a prediction) or sensor reading;
 - **independent force channel**: when the robot also offers ``force_monitor()`` (the arm
@@ -97,6 +115,13 @@ class SafetyLimits:
         Consecutive F/T samples the force stop may skip as outliers, and only while the
         independent force monitor contradicts them (module docstring); 0 never skips.
         Without ``force_monitor()`` nothing is skipped.
+    workspace_margin_mm : float, default 0
+        Commanded targets stay this far inside ``workspace_mm``, the limit of the true TCP:
+        twice the arm's worst tracking error (module docstring).
+    stop_horizon_s : float or None, default None
+        Watch the measured TCP at every sample and stop when it, extrapolated this far
+        ahead at its current velocity, would come within ``workspace_margin_mm / 2`` of
+        the workspace's bounds: the arm's stopping time. ``None`` checks the commands only.
     """
 
     max_force_n: float = 40.0
@@ -111,6 +136,8 @@ class SafetyLimits:
     force_margin_n: float = 1.5
     force_predict_samples: int = 1
     outlier_samples: int = 2
+    workspace_margin_mm: float = 0.0
+    stop_horizon_s: float | None = None
 
     def __post_init__(self) -> None:
         m = self.mismatch_samples
@@ -139,6 +166,11 @@ class SafetyLimits:
         if isinstance(fm, bool) or not isinstance(fm, (int, float)) or not 0 <= fm < self.max_force_n:  # fmt: skip
             raise ConfigError(f"SafetyLimits.force_margin_n must be in [0, max_force_n), got {fm!r}")  # fmt: skip
         self.force_margin_n = float(fm)
+        h = self.stop_horizon_s
+        if h is not None:
+            if isinstance(h, bool) or not isinstance(h, (int, float)) or not (0 <= h < math.inf):
+                raise ConfigError(f"SafetyLimits.stop_horizon_s must be None or a finite number >= 0 [s], got {h!r}")  # fmt: skip
+            self.stop_horizon_s = float(h)
         if not isinstance(self.retract_mm, (int, float)) or not self.retract_mm >= 0:
             raise ConfigError(f"SafetyLimits.retract_mm must be >= 0, got {self.retract_mm!r}")
         try:
@@ -151,6 +183,15 @@ class SafetyLimits:
                 f"{self.workspace_mm!r}"
             )
         self.workspace_mm = ws
+        wm = self.workspace_margin_mm
+        if isinstance(wm, bool) or not isinstance(wm, (int, float)) or not 0 <= wm < min(hi - lo for lo, hi in ws) / 2:  # fmt: skip
+            raise ConfigError(f"SafetyLimits.workspace_margin_mm must be >= 0 and under half the workspace's narrowest side, got {wm!r}")  # fmt: skip
+        self.workspace_margin_mm = float(wm)
+
+    def commanded_workspace(self) -> tuple[tuple[float, float], ...]:
+        """Where commanded targets may lie: ``workspace_mm`` less ``workspace_margin_mm``."""
+        m = self.workspace_margin_mm
+        return tuple((lo + m, hi - m) for lo, hi in self.workspace_mm)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -207,6 +248,7 @@ class SafeRobot:
         self._stats = _Stats()
         self.stopped = False
         self._target = np.asarray(robot.pose(), dtype=float)[:3].copy()
+        self._last_pose: np.ndarray | None = None  # the measured pose at the last sample
 
     # ---- reads pass through (the watchdog is checked while stepping) -------------------
     @property
@@ -284,15 +326,22 @@ class SafeRobot:
                 f"commanded step {length:.3f} mm exceeds max_step_mm={lim.max_step_mm} mm",
             )  # fmt: skip
         new = self._target + delta
-        for axis, (v, (lo, hi)) in enumerate(zip(new, lim.workspace_mm, strict=True)):
-            if not lo <= v <= hi:
-                self._violate(
-                    "workspace", float(v), hi if v > hi else lo,
-                    f"target {'xyz'[axis]} = {v:.3f} mm is outside the workspace [{lo}, {hi}] mm",
-                )  # fmt: skip
+        self._check_target(new)
         self.robot.move_relative(delta)
         self._target = new
         self._stats.commands += 1
+
+    def _check_target(self, new: np.ndarray) -> None:
+        """Stop unless the commanded position ``new`` lies in the commanded workspace."""
+        lim = self.limits
+        m = lim.workspace_margin_mm
+        for axis, (v, (lo, hi)) in enumerate(zip(new, lim.commanded_workspace(), strict=True)):
+            if not lo <= v <= hi:
+                less = f" (workspace_mm less the {m:g} mm margin)" if m else ""
+                self._violate(
+                    "workspace", float(v), hi if v > hi else lo,
+                    f"target {'xyz'[axis]} = {v:.3f} mm is outside the workspace [{lo:g}, {hi:g}] mm{less}",
+                )  # fmt: skip
 
     def step(self, seconds: float) -> None:
         """Run the robot for ``seconds``, checking force and watchdog at every sample."""
@@ -341,12 +390,38 @@ class SafeRobot:
             del recent[:-_RISE_WINDOW]
         if m is not None:
             self._check_monitor(w, m)
+        if lim.stop_horizon_s is not None:
+            self._watch_pose()
         age = float(self.robot.time() - self.robot.sensor_time())
         if not age <= lim.max_sensor_age_s:
             self._violate(
                 "stale_sensor", age, lim.max_sensor_age_s,
                 f"sensor data is {age * 1000:.1f} ms old (watchdog {lim.max_sensor_age_s * 1000:.0f} ms)",
             )  # fmt: skip
+
+    def _watch_pose(self) -> np.ndarray:
+        """The measured-pose workspace stop (``SafetyLimits.stop_horizon_s``): the TCP
+        position, extrapolated the horizon ahead at its velocity over the last sample, must
+        stay ``workspace_margin_mm / 2`` inside ``workspace_mm``. Returns the measured pose
+        (subclasses check more of it)."""
+        lim = self.limits
+        pose = np.asarray(self.robot.pose(), dtype=float).reshape(-1)
+        if not np.isfinite(pose).all():
+            self._violate("non_finite", math.nan, math.nan, f"measured pose is not finite: {pose.tolist()}")  # fmt: skip
+        last, self._last_pose = self._last_pose, pose
+        pos = pose[:3]
+        vel = np.zeros(3) if last is None else (pos - last[:3]) * self.sample_rate
+        ahead = pos + vel * lim.stop_horizon_s
+        half = lim.workspace_margin_mm / 2
+        for axis, (v, a, (lo, hi)) in enumerate(zip(pos, ahead, lim.workspace_mm, strict=True)):
+            if not lo + half <= a <= hi - half:
+                self._violate(
+                    "workspace", float(a), hi - half if a > hi - half else lo + half,
+                    f"protective stop: measured {'xyz'[axis]} = {v:.3f} mm, moving "
+                    f"{vel[axis]:.1f} mm/s, would come within {half:g} mm of the workspace "
+                    f"[{lo:g}, {hi:g}] mm within the {lim.stop_horizon_s:g} s stop horizon",
+                )  # fmt: skip
+        return pose
 
     def _outlier(self, w: np.ndarray, m: np.ndarray | None) -> bool:
         """Whether the F/T reading ``w`` that would trip the force stop is a sensor outlier:
