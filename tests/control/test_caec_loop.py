@@ -523,13 +523,13 @@ def _turn_at_full_speed(scene, limits, episodes=16, hold_cycles=6):
 def test_the_measured_orientation_stop_holds_the_true_tilt_within_the_limit():
     # the faults run's finding: with the commanded bound alone (0.2 - 0.01 rad) the tool,
     # turning at full speed, coasts past the 0.2 rad limit after the stop (0.2020 rad at
-    # most here); the measured-pose stop (default 0.03 s horizon, half the margin) stops it
-    # in time (0.1860 rad at most)
+    # most here); the measured-pose stop (default 0.06 s horizon, half the margin) stops it
+    # in time (0.1636 rad at most)
     from assemblykit.sim.caec import CaecConfig, CaecScene
 
     caec_scene = CaecScene(CaecConfig())  # the collection's scene (no rendering here)
     bare = PoseSafetyLimits(workspace_mm=((-15, 15), (-15, 15), (-25, 15)), stop_horizon_s=None)
     assert _turn_at_full_speed(caec_scene, bare) > bare.max_rotation_rad
     watched = PoseSafetyLimits(workspace_mm=((-15, 15), (-15, 15), (-25, 15)))
-    assert watched.stop_horizon_s == pytest.approx(0.03)
+    assert watched.stop_horizon_s == pytest.approx(0.06)
     assert _turn_at_full_speed(caec_scene, watched) < watched.max_rotation_rad - 0.005

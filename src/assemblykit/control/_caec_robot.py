@@ -28,7 +28,7 @@ its rate, would come within half the margin of ``max_rotation_rad``. The command
 alone was not enough: a garbage servo turning the tool at the 1.5 rad/s limit in one
 direction for a few cycles got it to the commanded 0.19 rad at speed, and after the stop
 it coasted to 0.2052 rad (``assemblykit faults --strategy caec-servo``, garbage model 1,
-trial 83; 0.2020 rad on the twin in ``tests/control/test_caec_loop.py``, 0.1860 rad with
+trial 83; 0.2020 rad on the twin in ``tests/control/test_caec_loop.py``, 0.1636 rad with
 the watch). A violation is recorded,
 the robot retracts and :class:`~assemblykit.errors.SafetyError` stops the trial, as in
 SafeRobot.
@@ -104,11 +104,14 @@ class PoseSafetyLimits(SafetyLimits):
         orientation, and the measured-orientation stop acts half of it inside.
     cycle_s : float, default 0.008
         The control period over which the robot runs each move.
-    stop_horizon_s : float, default 0.03
+    stop_horizon_s : float, default 0.06
         SafeRobot's measured-pose stop, here on the orientation too
         (:meth:`PoseSafeRobot._watch_pose`): the arm's stopping time after a protective
-        stop (rotational damping over the wrist's inertia; a command margin alone let a
-        garbage servo's tool coast 0.015 rad past the commanded bound).
+        stop. Measured on the garbage-servo trials of the faults run: a tool turning at
+        1.5 rad/s coasted 0.055 rad after the stop, one at 0.37 rad/s 0.0175 rad (0.037
+        and 0.047 s at the speed at the stop); with 0.03 and 0.05 s the second still came
+        within 0.001 rad of the stop's bound, with 0.06 s it stops 0.008 rad inside the
+        limit.
     """
 
     max_step_mm: float = 0.5
@@ -118,7 +121,7 @@ class PoseSafetyLimits(SafetyLimits):
     max_rotation_rad: float = 0.2
     rotation_margin_rad: float = 0.01
     cycle_s: float = CYCLE_S
-    stop_horizon_s: float | None = 0.03
+    stop_horizon_s: float | None = 0.06
 
     def __post_init__(self) -> None:
         super().__post_init__()
