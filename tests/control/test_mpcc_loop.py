@@ -194,12 +194,10 @@ def _descend_at_the_edge(scene, limits, x_mm):
     """Approach x = ``x_mm`` (fast to -9 mm, then at 0.5 mm/s), descend 2.4 mm at 10 mm/s
     and settle: the most negative true x of the TCP [mm] (retraction included) and the
     stop, if any."""
-    import dataclasses
-
     from assemblykit.errors import SafetyError
 
     robot = MpccTwinRobot(scene, episode=4_000_057, calibration_error_mm=(-0.71, -1.19), render=False)  # fmt: skip
-    safe = SafeRobot(robot, dataclasses.replace(limits))
+    safe = SafeRobot(robot, limits)
     lowest, stop = 0.0, None
 
     def run(n):
